@@ -1,0 +1,217 @@
+"""Feature networks for the texture losses: VGG-19 (ImageNet) or a documented random multi-scale fallback.
+
+``load_features()`` returns a :class:`FeatureNet` and says which one it is in ``.info`` (recorded in every run config
+and metrics file, so numbers are never mislabelled).
+
+VGG-19 (METHOD.md): ImageNet mean/std input normalisation, reflect padding, average pooling instead of max pooling;
+the features are the input image plus the last ReLU of each of the 5 blocks. Weights come from torchvision's
+``vgg19-dcbb9e9d.pth``, read without torch (``torch_weights``), checked against the SHA-256 prefix in its name and
+cached as ``.npz``.
+
+Random fallback (``random-multiscale-v1``), used offline when that file is absent: a single layer of random,
+zero-mean, unit-norm 5x5 filters applied to every level of an image pyramid, ReLU. Random *shallow multi-scale*
+filters are known to be good texture descriptors (Ustyuzhaninov et al., ICLR 2017) whereas a deep random VGG is not;
+a pyramid gives the receptive fields of large filters (5, 10, 20, 40, ... px) at the cost of small ones.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import urllib.request
+import warnings
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+VGG19_FILE = "vgg19-dcbb9e9d.pth"
+VGG19_URL = f"https://download.pytorch.org/models/{VGG19_FILE}"
+_VGG19_CFG = (64, 64, "P", 128, 128, "P", 256, 256, 256, 256, "P", 512, 512, 512, 512, "P", 512, 512, 512, 512)
+_VGG19_TORCH_INDICES = (0, 2, 5, 7, 10, 12, 14, 16, 19, 21, 23, 25, 28, 30, 32, 34)
+_IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+_IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+FALLBACK_NAME = "random-multiscale-v1"
+
+
+class WeightsError(RuntimeError):
+    """A weights file that is corrupt, of the wrong format or fails its hash check."""
+
+
+def _conv_reflect(x: Float[Array, "h w c"], w: Float[Array, "k k ci co"], b: Float[Array, " co"]) -> Float[Array, "h w co"]:
+    p = w.shape[0] // 2
+    x = jnp.pad(x, ((p, p), (p, p), (0, 0)), mode="reflect")
+    y = jax.lax.conv_general_dilated(x[None], w, (1, 1), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))[0]
+    return y + b
+
+
+def _avg_pool2(x: Float[Array, "h w c"]) -> Float[Array, "h2 w2 c"]:
+    h, w, c = x.shape
+    h2, w2 = h // 2, w // 2
+    return x[: 2 * h2, : 2 * w2].reshape(h2, 2, w2, 2, c).mean(axis=(1, 3))
+
+
+class FeatureNet(eqx.Module):
+    """image (H, W, 3) in [0, 1] -> list of feature maps (h, w, c); the first is the image itself."""
+
+    kind: str = eqx.field(static=True)
+    weights: tuple[tuple[Array, Array], ...]
+    info: dict = eqx.field(static=True)
+
+    def __call__(self, image: Float[Array, "h w 3"]) -> list[Float[Array, "hh ww c"]]:
+        if self.kind == "vgg19":
+            return self._vgg(image)
+        return self._pyramid(image)
+
+    def _vgg(self, image):
+        feats = [image]
+        x = (image - _IMAGENET_MEAN) / _IMAGENET_STD
+        layers = iter(self.weights)
+        for item in _VGG19_CFG:
+            if item == "P":
+                feats.append(x)
+                x = _avg_pool2(x)
+            else:
+                w, b = next(layers)
+                x = jax.nn.relu(_conv_reflect(x, w, b))
+        feats.append(x)
+        return feats
+
+    def _pyramid(self, image):
+        feats = [image]
+        x = image - 0.5
+        (w, b), = self.weights
+        min_size = self.info["min_size"]
+        while min(x.shape[:2]) >= min_size:
+            feats.append(jax.nn.relu(_conv_reflect(x, w, b)))
+            x = _avg_pool2(x)
+        return feats
+
+
+def random_multiscale(seed: int = 0, filters: int = 64, kernel: int = 5, min_size: int = 8) -> FeatureNet:
+    """The documented offline fallback: zero-mean, unit-norm random 5x5 filters on an image pyramid (seeded)."""
+    rng = np.random.default_rng(seed)
+    w = rng.standard_normal((kernel, kernel, 3, filters)).astype(np.float32)
+    w -= w.mean(axis=(0, 1, 2), keepdims=True)
+    w /= np.sqrt((w**2).sum(axis=(0, 1, 2), keepdims=True))
+    b = np.zeros((filters,), np.float32)
+    info = {"features": FALLBACK_NAME, "seed": seed, "filters": filters, "kernel": kernel, "min_size": min_size,
+            "pretrained": False}
+    return FeatureNet("pyramid", ((jnp.asarray(w), jnp.asarray(b)),), info)
+
+
+def vgg19_from_state_dict(sd: dict[str, np.ndarray], source: str) -> FeatureNet:
+    weights = []
+    for i in _VGG19_TORCH_INDICES:
+        try:
+            w, b = sd[f"features.{i}.weight"], sd[f"features.{i}.bias"]
+        except KeyError:
+            raise WeightsError(f"{source}: missing features.{i} (not a torchvision VGG-19 state dict)") from None
+        weights.append((jnp.asarray(np.transpose(w, (2, 3, 1, 0)), jnp.float32), jnp.asarray(b, jnp.float32)))
+    convs = [c for c in _VGG19_CFG if c != "P"]
+    for (w, _), c in zip(weights, convs):
+        if w.shape[-1] != c:
+            raise WeightsError(f"{source}: layer shape {w.shape} does not match VGG-19")
+    info = {"features": "vgg19-imagenet", "source": source, "pretrained": True, "pooling": "average"}
+    return FeatureNet("vgg19", tuple(weights), info)
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("NDAE_CACHE", Path.home() / ".cache" / "ndae"))
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def verify_and_read(path: Path) -> dict[str, np.ndarray]:
+    """Check the SHA-256 prefix torchvision encodes in the name (``name-<prefix>.pth``), then read the tensors."""
+    from .torch_weights import load_state_dict
+
+    prefix = path.stem.rsplit("-", 1)[-1]
+    digest = sha256_of(path)
+    if not digest.startswith(prefix):
+        raise WeightsError(f"{path}: SHA-256 {digest[:16]}... does not start with {prefix} (corrupt or wrong file)")
+    try:
+        return load_state_dict(path)
+    except WeightsError:
+        raise
+    except Exception as e:
+        raise WeightsError(f"{path}: cannot read torch state dict ({e})") from None
+
+
+def _download(url: str, dest: Path, timeout: float = 10.0) -> None:
+    from tqdm import tqdm
+
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_suffix(dest.suffix + ".part")
+    with urllib.request.urlopen(url, timeout=timeout) as r, open(tmp, "wb") as f:
+        total = int(r.headers.get("Content-Length", 0)) or None
+        with tqdm(total=total, unit="B", unit_scale=True, desc=f"downloading {dest.name}") as bar:
+            for block in iter(lambda: r.read(1 << 20), b""):
+                f.write(block)
+                bar.update(len(block))
+    os.replace(tmp, dest)
+
+
+def find_vgg19_file() -> Path | None:
+    candidates = []
+    if os.environ.get("NDAE_VGG19"):
+        candidates.append(Path(os.environ["NDAE_VGG19"]))
+    candidates += [cache_dir() / VGG19_FILE, Path.home() / ".cache" / "torch" / "hub" / "checkpoints" / VGG19_FILE]
+    return next((p for p in candidates if p.is_file()), None)
+
+
+def load_vgg19(path: Path) -> FeatureNet:
+    """VGG-19 from a torchvision file, through a verified ``.npz`` cache beside the other cached files."""
+    npz = cache_dir() / (path.stem + ".features.npz")
+    if npz.is_file() and npz.stat().st_mtime >= path.stat().st_mtime:
+        with np.load(npz) as data:
+            return vgg19_from_state_dict(dict(data), str(path))
+    sd = verify_and_read(path)
+    net = vgg19_from_state_dict(sd, str(path))
+    try:
+        npz.parent.mkdir(parents=True, exist_ok=True)
+        keep = {k: v for k, v in sd.items() if k.startswith("features.")}
+        tmp = npz.with_name(npz.name + ".tmp.npz")
+        np.savez(tmp, **keep)
+        os.replace(tmp, npz)
+    except OSError:
+        pass
+    return net
+
+
+def load_features(prefer: str = "auto", seed: int = 0, quiet: bool = False) -> FeatureNet:
+    """``auto``: VGG-19 if its file is found or can be downloaded, else the random fallback (with a loud warning).
+    ``vgg19``: VGG-19 or an error. ``random``: the fallback."""
+    if prefer == "random":
+        return random_multiscale(seed)
+    path = find_vgg19_file()
+    if path is None and os.environ.get("NDAE_OFFLINE", "") not in ("1", "true", "yes"):
+        try:
+            _download(VGG19_URL, cache_dir() / VGG19_FILE)
+            path = cache_dir() / VGG19_FILE
+        except Exception as e:  # offline, firewalled, interrupted
+            reason = f"{e.__class__.__name__}: {e}"
+            path = None
+            if prefer == "vgg19":
+                raise WeightsError(f"{VGG19_FILE}: not found locally and download failed ({reason})") from None
+    if path is not None:
+        return load_vgg19(path)
+    if prefer == "vgg19":
+        raise WeightsError(f"{VGG19_FILE}: not found (set NDAE_VGG19 or put it in {cache_dir()})")
+    if not quiet:
+        msg = (f"WARNING: pretrained VGG-19 ({VGG19_FILE}) unavailable; using the seeded random multi-scale "
+               f"fallback features '{FALLBACK_NAME}'. Results and metrics are labelled accordingly. "
+               f"Put the file in {cache_dir()} or set NDAE_VGG19 to use VGG-19.")
+        warnings.warn(msg, stacklevel=2)
+        print("\n" + "!" * 78 + "\n" + msg + "\n" + "!" * 78, file=sys.stderr)
+    return random_multiscale(seed)

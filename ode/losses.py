@@ -1,0 +1,56 @@
+"""Texture distances between feature-map lists (METHOD.md, "Losses") and the out-of-range penalty."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PRNGKeyArray
+
+
+def _flat(f: Float[Array, "h w c"]) -> Float[Array, "n c"]:
+    return f.reshape(-1, f.shape[-1])
+
+
+def sliced_wasserstein_layer(x: Float[Array, "h w c"], y: Float[Array, "hh ww c"], key: PRNGKeyArray) -> Float[Array, ""]:
+    """SWD of one layer: as many random unit directions as channels, sorted projections, nearest resampling of the
+    target's sorted values when pixel counts differ, mean squared difference."""
+    fx, fy = _flat(x), _flat(y)
+    c = fx.shape[-1]
+    dirs = jax.random.normal(key, (c, c))
+    dirs = dirs / jnp.linalg.norm(dirs, axis=0, keepdims=True)
+    px = jnp.sort(fx @ dirs, axis=0)
+    py = jnp.sort(fy @ dirs, axis=0)
+    n, m = px.shape[0], py.shape[0]
+    if n != m:
+        py = py[(jnp.arange(n) * m) // n]
+    return jnp.mean(jnp.square(px - py))
+
+
+def sliced_wasserstein(xs: list[Array], ys: list[Array], key: PRNGKeyArray) -> Float[Array, ""]:
+    """Layers weighted equally."""
+    keys = jax.random.split(key, len(xs))
+    return sum(sliced_wasserstein_layer(x, y, k) for x, y, k in zip(xs, ys, keys)) / len(xs)
+
+
+def gram(f: Float[Array, "h w c"]) -> Float[Array, "c c"]:
+    fl = _flat(f)
+    return fl.T @ fl / fl.shape[0]
+
+
+def gram_loss(xs: list[Array], ys: list[Array], key: PRNGKeyArray | None = None) -> Float[Array, ""]:
+    """Mean squared difference of Gram matrices (normalised by pixel count), layers weighted equally."""
+    del key
+    return sum(jnp.mean(jnp.square(gram(x) - gram(y))) for x, y in zip(xs, ys)) / len(xs)
+
+
+LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss}
+
+
+def range_penalty_l1(x: Array, lo: float = 0.0, hi: float = 1.0) -> Float[Array, ""]:
+    """RGB: mean |x - clip(x, lo, hi)|."""
+    return jnp.mean(jnp.abs(x - jnp.clip(x, lo, hi)))
+
+
+def range_penalty_l2(x: Array, lo: float = 1e-6, hi: float = 1.0) -> Float[Array, ""]:
+    """svBRDF maps: mean (m - clip(m, lo, hi))^2."""
+    return jnp.mean(jnp.square(x - jnp.clip(x, lo, hi)))

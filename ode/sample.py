@@ -1,0 +1,81 @@
+"""Sampling a trained run: fresh noise at t_I, one adaptive solve, frames saved at any times and any spatial size.
+
+Deterministic for a given run, seed, size and frame count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .checkpoint import CHECKPOINT, load_checkpoint, read_config, RunError
+from .config import TrainConfig
+from .projection import make_variant
+from .solve import check_solve, solve
+from .train import _tree_like, make_optimizer
+
+
+@dataclasses.dataclass
+class LoadedRun:
+    path: Path
+    config: TrainConfig
+    meta: dict
+    variant: eqx.Module
+    model: eqx.Module
+    iteration: int
+
+
+def load_run(run_dir: str | Path, features=None) -> LoadedRun:
+    """A run folder's config and latest checkpoint. ``features`` is only needed to evaluate losses."""
+    run = Path(run_dir)
+    meta = read_config(run)
+    try:
+        cfg = TrainConfig.from_dict(meta)
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunError(f"{run / 'config.json'}: not an ndae run config ({e})") from None
+    variant = make_variant(cfg.kind, features, cfg.distance, cfg.penalty_weight)
+    like = _tree_like(variant, cfg, make_optimizer(cfg.lr))
+    header, state = load_checkpoint(run / CHECKPOINT, like)
+    return LoadedRun(run, cfg, meta, variant, state["model"], int(header["iter"]))
+
+
+def frame_times(cfg: TrainConfig, n_frames: int, warmup: bool = False) -> np.ndarray:
+    """n_frames evenly over [t_S, t_E]; with ``warmup``, frames at the same spacing before t_S from t_I on."""
+    times = np.linspace(cfg.t_start, cfg.t_end, n_frames)
+    if warmup:
+        dt = (cfg.t_end - cfg.t_start) / max(n_frames - 1, 1)
+        n_w = int(round((cfg.t_start - cfg.t_warmup) / dt))
+        times = np.concatenate([np.linspace(cfg.t_warmup, cfg.t_start, n_w + 1)[:-1], times])
+    return times.astype(np.float32)
+
+
+@eqx.filter_jit
+def _trajectory(model, z0, t0, t1, ts, rtol, atol, max_steps):
+    return solve(model, z0, t0, t1, ts=ts, rtol=rtol, atol=atol, max_steps=max_steps)
+
+
+def sample_latents(
+    loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0, max_steps: int = 8192
+) -> tuple[Float[Array, "n s s c"], int]:
+    """Latent states at ``times`` from noise of the given spatial size (any multiple of the UNet's multiple)."""
+    cfg = loaded.config
+    m = cfg.unet.multiple
+    if size < m or size % m:
+        raise ValueError(f"size {size} must be a positive multiple of {m} for this network")
+    z0 = loaded.variant.noise(jax.random.PRNGKey(seed), size, cfg.unet.channels)
+    zs, steps, ok = _trajectory(loaded.model, z0, cfg.t_warmup, cfg.t_end, jnp.asarray(times), cfg.rtol, cfg.atol, max_steps)
+    check_solve(ok, steps, max_steps, cfg.t_warmup, cfg.t_end)
+    return zs, int(steps)
+
+
+def sample_images(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) -> tuple[np.ndarray, int]:
+    """Appearance (N, S, S, 3) in [0, 1] at ``times``, plus the solver's step count."""
+    zs, steps = sample_latents(loaded, size, times, seed)
+    images = jax.vmap(lambda z: loaded.variant.appearance(loaded.model, z))(zs)
+    return np.clip(np.asarray(images), 0.0, 1.0), steps

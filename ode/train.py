@@ -1,0 +1,249 @@
+"""Training (paper Alg. 1, "online" with refreshes), shared by every variant.
+
+Iteration i of a phase with refresh rate R: k = i mod R. k = 0: fresh noise at t_I, integrate to t_S, supervise
+with the first frame. k = 1..R-1: continue from the last state (no gradient through the past) to a time drawn from
+the k-th of R-1 equal strata of [t_S, t_E]. One optimiser step per iteration: per-leaf unit-norm gradients, then
+Adam; the learning rate halves on plateaus of a periodic inference loss, down to a floor.
+
+Randomness of iteration i comes from ``fold_in(key(seed), i)``, and the checkpoint holds the whole state
+(parameters, optimiser, online ODE state, schedule), so a resumed run reproduces an uninterrupted one exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import __version__
+from .checkpoint import (
+    CHECKPOINT, CONFIG, LOG, RunError, checkpoint_iteration, load_checkpoint, read_config, save_checkpoint, truncate_log,
+    write_json,
+)
+from .config import TrainConfig
+from .exemplar import Exemplar, load_exemplar
+from .features import load_features
+from .projection import Model, make_variant
+from .solve import check_solve, solve
+
+
+class NaNLossError(RuntimeError):
+    """The loss became NaN/inf; the run stopped and its last good checkpoint is untouched."""
+
+
+def normalize_leaves() -> optax.GradientTransformation:
+    """Each parameter leaf's gradient scaled to unit norm, g / (|g| + 1e-8) (METHOD.md)."""
+    return optax.stateless(lambda g, _p=None: jax.tree_util.tree_map(lambda x: x / (jnp.linalg.norm(x) + 1e-8), g))
+
+
+def make_optimizer(lr: float) -> optax.GradientTransformation:
+    return optax.inject_hyperparams(lambda learning_rate: optax.chain(normalize_leaves(), optax.adam(learning_rate)))(
+        learning_rate=lr
+    )
+
+
+@dataclasses.dataclass
+class Plateau:
+    """Halve the learning rate when the inference loss has not improved (relative 1e-4) for ``patience`` iterations."""
+
+    lr: float
+    best: float = math.inf
+    best_iter: int = 0
+
+    def update(self, loss: float, it: int, patience: int, floor: float) -> bool:
+        if loss < self.best * (1 - 1e-4):
+            self.best, self.best_iter = loss, it
+            return False
+        if it - self.best_iter >= patience and self.lr > floor:
+            self.lr = max(floor, self.lr * 0.5)
+            self.best_iter = it
+            return True
+        return False
+
+
+def supervision_time(cfg: TrainConfig, k: int, refresh: int, u: float) -> float:
+    """k = 0: t_S; else a uniform draw (u in [0, 1)) from the k-th of R-1 equal strata of [t_S, t_E]."""
+    if k == 0:
+        return cfg.t_start
+    width = (cfg.t_end - cfg.t_start) / (refresh - 1)
+    return cfg.t_start + width * (k - 1 + u)
+
+
+def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig) -> Callable:
+    @eqx.filter_jit
+    def step(variant, phase: str, model: Model, opt_state, z0, t0, t1, target, key):
+        def loss_fn(m):
+            z1, steps, ok = solve(m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol, max_steps=cfg.max_steps)
+            return variant.loss(phase, m, z1, target, key), (z1, steps, ok)
+
+        (loss, (z1, steps, ok)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model)
+        params = eqx.filter(model, eqx.is_inexact_array)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        model = eqx.apply_updates(model, updates)
+        return model, opt_state, loss, jax.lax.stop_gradient(z1), steps, ok
+
+    return step
+
+
+def make_eval(cfg: TrainConfig) -> Callable:
+    """Inference loss: one fresh trajectory from t_I, loss at six fixed times in [t_S, t_E] (also the preview)."""
+
+    @eqx.filter_jit
+    def evaluate(variant, phase, model, z0, ts, targets, key):
+        zs, steps, ok = solve(model, z0, cfg.t_warmup, cfg.t_end, ts=ts, rtol=cfg.rtol, atol=cfg.atol, max_steps=4 * cfg.max_steps)
+        keys = jax.random.split(key, ts.shape[0])
+        losses = jax.vmap(lambda z, y, k: variant.loss(phase, model, z, y, k))(zs, targets, keys)
+        images = jax.vmap(lambda z: variant.appearance(model, z))(zs)
+        return jnp.mean(losses), images, steps, ok
+
+    return evaluate
+
+
+def _tree_like(variant, cfg: TrainConfig, opt) -> dict[str, Any]:
+    model = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
+    ode_size = variant.ode_size(cfg) if hasattr(variant, "ode_size") else cfg.size
+    return {
+        "model": model,
+        "opt_state": opt.init(eqx.filter(model, eqx.is_inexact_array)),
+        "z": jnp.zeros((ode_size, ode_size, cfg.unet.channels)),
+    }
+
+
+def _preview(images: np.ndarray, path: Path) -> None:
+    from PIL import Image
+
+    strip = np.concatenate(list(np.clip(images, 0, 1)), axis=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray((strip * 255 + 0.5).astype(np.uint8)).save(path)
+
+
+def train(
+    exemplar_path: str | Path,
+    run_dir: str | Path,
+    cfg: TrainConfig,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> dict[str, Any]:
+    """Train (or resume) a run. ``stop_after`` ends the process early after that many iterations in total, as an
+    interruption would (the test of resume uses it); the config keeps its full iteration count."""
+    from tqdm import tqdm
+
+    run = Path(run_dir)
+    ckpt_path = run / CHECKPOINT
+    if resume:
+        saved = read_config(run)
+        if saved.get("kind") != cfg.kind:
+            raise RunError(f"{run / CONFIG}: this run is of kind '{saved.get('kind')}', not '{cfg.kind}'")
+        iters = cfg.iters if cfg.iters != TrainConfig.from_dict(saved).iters else None
+        cfg = TrainConfig.from_dict(saved)
+        if iters is not None:
+            cfg = cfg.with_iters(max(iters, cfg.iters))
+        exemplar_path = saved.get("exemplar", exemplar_path)
+    elif (run / CONFIG).exists():
+        raise RunError(f"{run}: already holds a run; pass --resume to continue it or choose another --out")
+
+    exemplar: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
+    features = load_features(cfg.features, seed=cfg.seed)
+    variant = make_variant(cfg.kind, features, cfg.distance, cfg.penalty_weight)
+    opt = make_optimizer(cfg.lr)
+    like = _tree_like(variant, cfg, opt)
+    run.mkdir(parents=True, exist_ok=True)
+
+    header: dict[str, Any] = {"iter": 0, "lr": cfg.lr, "plateau_best": math.inf, "plateau_iter": 0, "t0": cfg.t_warmup}
+    state = like
+    if resume and ckpt_path.exists():
+        header, state = load_checkpoint(ckpt_path, like)
+        truncate_log(run / LOG, header["iter"])
+    elif resume:
+        truncate_log(run / LOG, 0)
+    meta = {
+        **cfg.to_dict(), "exemplar": str(Path(exemplar_path).resolve()), "feature_net": features.info,
+        "ndae_version": __version__, "exemplar_times": exemplar.times.tolist(),
+    }
+    write_json(run / CONFIG, meta)
+
+    model, opt_state, z = state["model"], state["opt_state"], state["z"]
+    start, t0 = int(header["iter"]), float(header["t0"])
+    plateau = Plateau(float(header["lr"]), float(header["plateau_best"]), int(header["plateau_iter"]))
+    opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
+
+    step_fn, eval_fn = make_train_step(opt, cfg), make_eval(cfg)
+    frames = exemplar.frames  # numpy: indexing a device array with a new Python int would compile each time
+    base_key = jax.random.PRNGKey(cfg.seed)
+    eval_times = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
+    eval_targets = frames[exemplar.index_at(eval_times)]
+    ode_size = like["z"].shape[0]
+    total = cfg.iters
+    end = total if stop_after is None else min(total, stop_after)
+    bounds = np.cumsum([0] + [p.iters for p in cfg.phases])
+
+    def checkpoint(it):
+        h = {"iter": it, "lr": plateau.lr, "plateau_best": plateau.best, "plateau_iter": plateau.best_iter, "t0": t0}
+        save_checkpoint(ckpt_path, h, {"model": model, "opt_state": opt_state, "z": z})
+
+    bar = tqdm(total=total, initial=start, disable=not progress, desc=f"train {cfg.kind}", unit="it", dynamic_ncols=True)
+    losses: list[float] = []
+    with open(run / LOG, "a") as log:
+        for i in range(start, end):
+            phase_idx = int(np.searchsorted(bounds, i, side="right") - 1)
+            phase = cfg.phases[phase_idx]
+            local = i - bounds[phase_idx]
+            if local == 0 and phase_idx > 0 and i == bounds[phase_idx]:
+                opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))  # fresh optimiser per phase
+                opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
+            k = local % phase.refresh
+            key = jax.random.fold_in(base_key, i)
+            nkey, tkey, lkey = jax.random.split(key, 3)
+            if k == 0:
+                z = variant.noise(nkey, ode_size, cfg.unet.channels)
+                t0 = cfg.t_warmup
+            t1 = supervision_time(cfg, k, phase.refresh, float(jax.random.uniform(tkey)))
+            target = frames[int(exemplar.index_at(t1))]
+            tic = time.perf_counter()
+            new_model, new_opt, loss, z1, steps, ok = step_fn(
+                variant, phase.loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1), target, lkey
+            )
+            loss = float(loss)
+            check_solve(ok, steps, cfg.max_steps, t0, t1)
+            if not math.isfinite(loss):
+                bar.close()
+                raise NaNLossError(
+                    f"{run}: loss became {loss} at iteration {i} (t={t1:.3f}); stopped, the last good checkpoint "
+                    f"({ckpt_path.name}, iteration {checkpoint_iteration(ckpt_path)}) is untouched"
+                )
+            seconds = time.perf_counter() - tic
+            rec = {"iter": i, "loss": loss, "steps": int(steps), "lr": plateau.lr, "seconds": round(seconds, 4),
+                   "phase": phase.loss, "t0": round(t0, 4), "t1": round(t1, 4)}
+            model, opt_state, z, t0 = new_model, new_opt, z1, t1
+            losses.append(loss)
+            if (i + 1) % cfg.eval_every == 0 or i + 1 == total:
+                ev_loss, images, ev_steps, ev_ok = eval_fn(
+                    variant, phase.loss, model, variant.noise(jax.random.PRNGKey(cfg.seed + 7919), ode_size, cfg.unet.channels),
+                    jnp.asarray(eval_times), eval_targets, jax.random.PRNGKey(cfg.seed + 1),
+                )
+                check_solve(ev_ok, ev_steps, 4 * cfg.max_steps, cfg.t_warmup, cfg.t_end)
+                rec["eval_loss"], rec["eval_steps"] = float(ev_loss), int(ev_steps)
+                if plateau.update(float(ev_loss), i + 1, cfg.plateau_patience, cfg.lr_min):
+                    opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
+                _preview(np.asarray(images), run / "previews" / f"iter_{i + 1:06d}.png")
+            log.write(json.dumps(rec) + "\n")
+            log.flush()
+            bar.set_postfix(loss=f"{loss:.4g}", steps=int(steps), lr=f"{plateau.lr:.2g}", refresh=False)
+            bar.update(1)
+            if (i + 1) % cfg.checkpoint_every == 0 or i + 1 == end:
+                checkpoint(i + 1)
+    bar.close()
+    return {"run": str(run), "iters_done": end, "iters_total": total, "final_loss": losses[-1] if losses else None,
+            "features": features.info["features"]}
+

@@ -1,0 +1,1 @@
+"""The `ndae` command line that chains the other packages."""

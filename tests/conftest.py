@@ -1,0 +1,53 @@
+"""Shared fixtures: tiny synthetic exemplars and a tiny training config, so the suite runs on 2 CPU cores."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+os.environ.setdefault("NDAE_OFFLINE", "1")  # never try to download VGG-19 from the tests
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "exemplars"
+
+
+def growing_spots(n: int = 12, size: int = 32, seed: int = 0) -> np.ndarray:
+    """A small dynamic texture: dark spots on a light ground, growing with time (uint8, N x S x S x 3)."""
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(0, size, (6, 2))
+    yy, xx = np.mgrid[0:size, 0:size]
+    frames = []
+    for i in range(n):
+        r = 1.0 + 4.0 * i / max(n - 1, 1)
+        img = np.ones((size, size, 3)) * np.array([0.8, 0.8, 0.85])
+        for cy, cx in centres:
+            dy = np.minimum(np.abs(yy - cy), size - np.abs(yy - cy))
+            dx = np.minimum(np.abs(xx - cx), size - np.abs(xx - cx))
+            mask = (dy**2 + dx**2) < r**2
+            img[mask] = [0.45, 0.2, 0.1]
+        frames.append(img)
+    return (np.stack(frames) * 255).astype(np.uint8)
+
+
+@pytest.fixture
+def spots_gif(tmp_path) -> Path:
+    frames = growing_spots()
+    p = tmp_path / "spots.gif"
+    imgs = [Image.fromarray(f) for f in frames]
+    imgs[0].save(p, save_all=True, append_images=imgs[1:], duration=50, loop=0)
+    return p
+
+
+@pytest.fixture
+def tiny_config():
+    from ode.config import PhaseConfig, preset
+    from ode.unet import UNetConfig
+
+    return dataclasses.replace(
+        preset("rgb", "quick"), size=16, frames=12, unet=UNetConfig(channels=12, widths=(8, 16), attention=True),
+        phases=(PhaseConfig("global", 8, 3),), eval_every=4, checkpoint_every=4, features="random", lr=2e-3,
+    )

@@ -1,0 +1,164 @@
+"""Feature networks: the torch-free VGG-19 loader (restricted unpickler, hash check, cache) and the fallback."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import SHARED
+from ode import features as F
+from ode.torch_weights import UnsafePickleError, load_state_dict
+from torch_format import write_legacy, write_zip
+
+
+def _small_sd():
+    rng = np.random.default_rng(0)
+    return {"features.0.weight": rng.standard_normal((4, 3, 3, 3)).astype(np.float32),
+            "features.0.bias": rng.standard_normal(4).astype(np.float32),
+            "transposed": rng.standard_normal((3, 5)).astype(np.float32).T}
+
+
+@pytest.mark.parametrize("writer", [write_zip, write_legacy])
+def test_reads_torch_state_dict_formats(tmp_path, writer):
+    sd = _small_sd()
+    p = tmp_path / "w.pth"
+    writer(p, sd)
+    out = load_state_dict(p)
+    assert list(out) == list(sd)
+    for k in sd:
+        np.testing.assert_array_equal(out[k], sd[k])
+
+
+def test_restricted_unpickler_refuses_code(tmp_path):
+    class Evil:
+        def __reduce__(self):
+            return (os.system, ("echo pwned",))
+
+    p = tmp_path / "evil.pth"
+    import zipfile
+
+    with zipfile.ZipFile(p, "w") as zf:
+        zf.writestr("archive/data.pkl", pickle.dumps({"x": Evil()}, protocol=2))
+    with pytest.raises(UnsafePickleError, match="refusing to load global (posix|os|nt).system"):
+        load_state_dict(p)
+
+
+def _vgg_sd():
+    sd = {}
+    cin = 3
+    convs = [c for c in F._VGG19_CFG if c != "P"]
+    rng = np.random.default_rng(0)
+    for idx, cout in zip(F._VGG19_TORCH_INDICES, convs):
+        sd[f"features.{idx}.weight"] = (rng.standard_normal((cout, cin, 3, 3)) * np.sqrt(2 / (9 * cin))).astype(np.float32)
+        sd[f"features.{idx}.bias"] = np.zeros(cout, np.float32)
+        cin = cout
+    return sd
+
+
+def _named_by_hash(tmp_path, sd, wrong=False):
+    p = tmp_path / "tmp.pth"
+    write_zip(p, sd)
+    digest = hashlib.sha256(p.read_bytes()).hexdigest()[:8]
+    dest = tmp_path / f"vgg19-{'00000000' if wrong else digest}.pth"
+    shutil.move(p, dest)
+    return dest
+
+
+def test_vgg19_loader_verifies_hash_caches_and_runs(tmp_path, monkeypatch):
+    monkeypatch.setenv("NDAE_CACHE", str(tmp_path / "cache"))
+    sd = _vgg_sd()
+    path = _named_by_hash(tmp_path, sd)
+    net = F.load_vgg19(path)
+    assert net.info["features"] == "vgg19-imagenet" and net.info["pretrained"]
+    cached = tmp_path / "cache" / (path.stem + ".features.npz")
+    assert cached.is_file()
+    feats = net(jnp.full((32, 32, 3), 0.5))
+    assert [f.shape for f in feats] == [(32, 32, 3), (32, 32, 64), (16, 16, 128), (8, 8, 256), (4, 4, 512), (2, 2, 512)]
+    # the cache gives the same network
+    again = F.load_vgg19(path)
+    for (a, b), (c, d) in zip(net.weights, again.weights):
+        np.testing.assert_array_equal(a, c)
+    # torch's OIHW became HWIO
+    np.testing.assert_array_equal(net.weights[0][0][:, :, 1, 5], sd["features.0.weight"][5, 1])
+
+
+def test_vgg19_hash_mismatch_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("NDAE_CACHE", str(tmp_path / "cache"))
+    path = _named_by_hash(tmp_path, {"features.0.weight": np.zeros((1, 1, 1, 1), np.float32)}, wrong=True)
+    with pytest.raises(F.WeightsError, match="does not start with 00000000"):
+        F.load_vgg19(path)
+
+
+def test_auto_falls_back_loudly_and_records_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("NDAE_CACHE", str(tmp_path / "empty"))
+    monkeypatch.setenv("NDAE_OFFLINE", "1")
+    monkeypatch.setattr(F, "find_vgg19_file", lambda: None)
+    with pytest.warns(UserWarning, match="random multi-scale"):
+        net = F.load_features("auto")
+    assert net.info["features"] == F.FALLBACK_NAME and not net.info["pretrained"]
+    assert "WARNING" in capsys.readouterr().err
+    with pytest.raises(F.WeightsError):
+        F.load_features("vgg19")
+
+
+def test_fallback_is_seeded():
+    a, b, c = F.random_multiscale(0), F.random_multiscale(0), F.random_multiscale(1)
+    np.testing.assert_array_equal(a.weights[0][0], b.weights[0][0])
+    assert not np.array_equal(a.weights[0][0], c.weights[0][0])
+    img = jax.random.uniform(jax.random.PRNGKey(0), (32, 32, 3))
+    assert [f.shape for f in a(img)] == [(32, 32, 3), (32, 32, 64), (16, 16, 64), (8, 8, 64)]
+
+
+def _correlation_length(img: np.ndarray) -> float:
+    """Pixels until the luminance autocorrelation falls below 1/2 (periodic, averaged over x and y)."""
+    lum = img.mean(-1)
+    lum = lum - lum.mean()
+    spec = np.abs(np.fft.fft2(lum)) ** 2
+    ac = np.real(np.fft.ifft2(spec))
+    ac /= ac[0, 0]
+    prof = 0.5 * (ac[0, : lum.shape[1] // 2] + ac[: lum.shape[0] // 2, 0])
+    below = np.nonzero(prof < 0.5)[0]
+    return float(below[0]) if len(below) else float(len(prof))
+
+
+def test_fallback_features_synthesise_texture_structure():
+    """Optimising an image from noise against one exemplar frame with the fallback features gives blobs at the
+    exemplar's scale (correlation length within 2x of the exemplar's), not coloured noise (length ~1 px)."""
+    import optax
+
+    from ode.exemplar import load_exemplar
+    from ode.losses import sliced_wasserstein
+
+    size = 48
+    ex = load_exemplar(SHARED / "rusting_steel.webp", size, 100, 0.0, 5.0)
+    target = jnp.asarray(ex.frames[70])
+    net = F.random_multiscale(0)
+    tf = net(target)
+    x = jax.random.uniform(jax.random.PRNGKey(0), (size, size, 3))
+    opt = optax.adam(0.02)
+    st = opt.init(x)
+
+    @jax.jit
+    def step(x, st, key):
+        loss, g = jax.value_and_grad(lambda x: sliced_wasserstein(net(x), tf, key))(x)
+        u, st = opt.update(g, st)
+        return jnp.clip(optax.apply_updates(x, u), 0, 1), st, loss
+
+    first = None
+    for i in range(250):
+        x, st, loss = step(x, st, jax.random.PRNGKey(i))
+        first = float(loss) if first is None else first
+    out = np.asarray(x)
+    lt, lo, ln = _correlation_length(np.asarray(target)), _correlation_length(out), _correlation_length(np.asarray(jax.random.uniform(jax.random.PRNGKey(0), (size, size, 3))))
+    assert float(loss) < first / 20
+    assert ln <= 1.0 and lt >= 2.0
+    assert lt / 2 <= lo <= lt * 2, (lt, lo)
+    # colour statistics follow as well
+    np.testing.assert_allclose(out.mean(axis=(0, 1)), np.asarray(target).mean(axis=(0, 1)), atol=0.05)

@@ -1,0 +1,52 @@
+"""Texture distances and penalties: exact values on small cases, invariances, and sensitivity."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ode.losses import gram, gram_loss, range_penalty_l1, range_penalty_l2, sliced_wasserstein, sliced_wasserstein_layer
+
+
+def test_swd_zero_for_same_distribution_and_permutation_invariant():
+    key = jax.random.PRNGKey(0)
+    x = jax.random.normal(key, (8, 8, 5))
+    perm = jax.random.permutation(jax.random.PRNGKey(1), 64)
+    xp = x.reshape(64, 5)[perm].reshape(8, 8, 5)
+    assert float(sliced_wasserstein_layer(x, x, key)) == 0.0
+    assert float(sliced_wasserstein_layer(x, xp, key)) < 1e-10
+
+
+def test_swd_one_dimensional_closed_form():
+    """1 channel: the only direction is +-1, so SWD = mean squared difference of sorted values."""
+    x = jnp.array([3.0, 1.0, 2.0, 0.0]).reshape(2, 2, 1)
+    y = jnp.array([10.0, 11.0, 12.0, 13.0]).reshape(2, 2, 1)
+    np.testing.assert_allclose(sliced_wasserstein_layer(x, y, jax.random.PRNGKey(0)), 100.0, rtol=1e-6)
+
+
+def test_swd_resamples_different_pixel_counts():
+    x = jnp.arange(4.0).reshape(2, 2, 1)
+    y = jnp.repeat(jnp.repeat(jnp.arange(4.0).reshape(2, 2), 2, 0), 2, 1)[..., None]  # 16 px, same distribution
+    assert float(sliced_wasserstein_layer(x, jnp.sort(y.ravel()).reshape(4, 4, 1), jax.random.PRNGKey(0))) < 1e-10
+
+
+def test_swd_grows_with_shift():
+    x = jax.random.normal(jax.random.PRNGKey(0), (8, 8, 4))
+    d1 = float(sliced_wasserstein([x], [x + 0.1], jax.random.PRNGKey(3)))
+    d2 = float(sliced_wasserstein([x], [x + 1.0], jax.random.PRNGKey(3)))
+    assert 0 < d1 < d2
+
+
+def test_gram_values():
+    f = jnp.array([[1.0, 0.0], [0.0, 2.0]]).reshape(1, 2, 2)
+    np.testing.assert_allclose(gram(f), [[0.5, 0.0], [0.0, 2.0]])
+    assert float(gram_loss([f], [f])) == 0.0
+    np.testing.assert_allclose(gram_loss([f], [2 * f]), np.mean(np.square(3 * np.array([[0.5, 0], [0, 2.0]]))), rtol=1e-6)
+
+
+def test_penalties():
+    x = jnp.array([-0.5, 0.2, 1.5, 1.0])
+    np.testing.assert_allclose(range_penalty_l1(x), (0.5 + 0.5) / 4)
+    np.testing.assert_allclose(range_penalty_l2(x), (0.5**2 + 0.5**2) / 4, rtol=1e-5)
+    assert float(range_penalty_l1(jnp.array([0.0, 0.5, 1.0]))) == 0.0

@@ -1,0 +1,63 @@
+"""The adaptive Heun solve: accuracy, gradients, the step budget, and circular equivariance through time."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ode.solve import StiffODEError, check_solve, solve
+from ode.unet import UNet, UNetConfig
+
+
+def test_linear_ode_matches_closed_form():
+    z0 = jnp.linspace(-1, 1, 12).reshape(2, 2, 3)
+    z1, steps, ok = solve(lambda t, z: -z, z0, 0.0, 2.0)
+    assert bool(ok) and int(steps) > 2
+    np.testing.assert_allclose(z1, z0 * np.exp(-2.0), atol=3e-2)  # tolerance 1e-2 per step
+
+
+def test_time_dependent_field_and_saveat():
+    ts = jnp.array([0.0, 0.5, 1.0])
+    zs, _, ok = solve(lambda t, z: jnp.ones_like(z) * 2 * t, jnp.zeros((1, 1, 1)), 0.0, 1.0, ts=ts)
+    assert bool(ok)
+    np.testing.assert_allclose(zs[:, 0, 0, 0], ts**2, atol=1e-5)  # Heun integrates a linear-in-t field exactly
+
+
+def test_zero_field_is_identity_and_cheap():
+    m = UNet(UNetConfig(12, (8, 16), False), key=jax.random.PRNGKey(0))
+    z0 = jax.random.normal(jax.random.PRNGKey(1), (8, 8, 12))
+    z1, steps, ok = solve(m, z0, -1.0, 5.0)
+    assert bool(ok) and int(steps) <= 4  # the step size may grow 10x per step
+    np.testing.assert_array_equal(z1, z0)
+
+
+def test_stiff_field_exceeds_budget_with_clear_error():
+    z0 = jnp.ones((2, 2, 1))
+    z1, steps, ok = solve(lambda t, z: -1e5 * z + jnp.sin(1e4 * t), z0, 0.0, 1.0, max_steps=16)
+    assert not bool(ok)
+    with pytest.raises(StiffODEError, match="max_steps=16"):
+        check_solve(ok, steps, 16, 0.0, 1.0)
+
+
+def test_gradient_through_solver_matches_finite_differences():
+    def f(a):
+        z1, _, _ = solve(lambda t, z: -a * z + jnp.sin(t), jnp.ones((1, 1, 1)), 0.0, 1.0, rtol=1e-6, atol=1e-6, max_steps=4096)
+        return z1.sum()
+
+    a = 0.7
+    g = jax.grad(f)(a)
+    fd = (f(a + 1e-3) - f(a - 1e-3)) / 2e-3
+    np.testing.assert_allclose(g, fd, rtol=1e-3)
+
+
+def test_solve_commutes_with_rolls():
+    m = UNet(UNetConfig(12, (8, 16), True), key=jax.random.PRNGKey(0))
+    m = eqx.tree_at(lambda m: m.head.weight, m, jax.random.normal(jax.random.PRNGKey(3), m.head.weight.shape) * 0.3)
+    z0 = jax.random.normal(jax.random.PRNGKey(1), (16, 16, 12))
+    a, _, _ = solve(m, jnp.roll(z0, (2, 6), (0, 1)), -1.0, 1.0)
+    b, _, _ = solve(m, z0, -1.0, 1.0)
+    assert float(jnp.abs(b - z0).max()) > 1e-2
+    np.testing.assert_allclose(a, jnp.roll(b, (2, 6), (0, 1)), atol=1e-4)
