@@ -84,6 +84,14 @@ def read_config(run: Path) -> dict[str, Any]:
         raise RunError(f"{p}: not valid JSON ({e.msg} at line {e.lineno})") from None
 
 
+def check_kind(run: Path, kind: str) -> dict[str, Any]:
+    """The run's config, or a one-line error when the run folder holds another kind of run."""
+    saved = read_config(run)
+    if saved.get("kind") != kind:
+        raise RunError(f"{Path(run) / CONFIG}: this run is of kind '{saved.get('kind')}', not '{kind}'")
+    return saved
+
+
 def write_json(path: Path, obj: Any) -> None:
     atomic_write_bytes(Path(path), (json.dumps(obj, indent=2) + "\n").encode())
 

@@ -18,7 +18,9 @@ class PhaseConfig:
 
     loss: str  # "global" (RGB), "init" or "local" (svBRDF)
     iters: int
-    refresh: int = 6
+    refresh: int = 6  # R; R = 1 supervises only t_S (a warm-up-only phase)
+    fresh_optimizer: bool = False  # start the phase with a new optimiser state
+    lr: float | None = None  # the phase starts at this learning rate (None: carry on with the schedule)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +75,16 @@ class TrainConfig:
         return dataclasses.replace(self, phases=tuple(phases))
 
 
+    def extended_to(self, iters: int) -> "TrainConfig":
+        """The same schedule with the last phase lengthened so the total is ``iters`` (resuming for longer keeps
+        every iteration already done the same)."""
+        extra = iters - self.iters
+        if extra <= 0:
+            return self
+        last = self.phases[-1]
+        return dataclasses.replace(self, phases=self.phases[:-1] + (dataclasses.replace(last, iters=last.iters + extra),))
+
+
 def preset(kind: str, name: str) -> TrainConfig:
     if (kind, name) not in _PRESETS:
         raise ValueError(f"no preset '{name}' for kind '{kind}' (have: {sorted({n for _, n in _PRESETS})})")
@@ -86,12 +98,14 @@ _RGB_PAPER = TrainConfig(
     eval_every=500, checkpoint_every=1000, plateau_patience=2500,
 )
 
-# quick: see README "What the quick preset trades away". Numbers measured on 2 cores (benchmarks/).
+# quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The warm-up, the slowest part to learn,
+# is trained alone first (R = 1: every iteration from fresh noise to t_S) at a higher learning rate; then Alg. 1 with
+# R = 6 at a lower one, halving on plateaus. Measured on 2 cores: about 0.6 s per iteration, 10 minutes in all.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER, preset="quick", size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
-    phases=(PhaseConfig("global", 1500, 6),),
-    lr=2e-3, lr_min=2.5e-4, eval_every=100, checkpoint_every=100, plateau_patience=400, features="auto",
+    phases=(PhaseConfig("global", 200, 1, lr=3e-3), PhaseConfig("global", 800, 6, lr=1e-3)),
+    lr=3e-3, lr_min=2.5e-4, eval_every=100, checkpoint_every=50, plateau_patience=200, features="auto",
 )
 
 _PRESETS = {("rgb", "paper"): _RGB_PAPER, ("rgb", "quick"): _RGB_QUICK}

@@ -9,7 +9,7 @@ the features are the input image plus the last ReLU of each of the 5 blocks. Wei
 cached as ``.npz``.
 
 Random fallback (``random-multiscale-v1``), used offline when that file is absent: a single layer of random,
-zero-mean, unit-norm 5x5 filters applied to every level of an image pyramid, ReLU. Random *shallow multi-scale*
+zero-mean 5x5 filters (norm 10) applied to every level of an image pyramid, ReLU. Random *shallow multi-scale*
 filters are known to be good texture descriptors (Ustyuzhaninov et al., ICLR 2017) whereas a deep random VGG is not;
 a pyramid gives the receptive fields of large filters (5, 10, 20, 40, ... px) at the cost of small ones.
 """
@@ -92,15 +92,18 @@ class FeatureNet(eqx.Module):
         return feats
 
 
-def random_multiscale(seed: int = 0, filters: int = 64, kernel: int = 5, min_size: int = 8) -> FeatureNet:
-    """The documented offline fallback: zero-mean, unit-norm random 5x5 filters on an image pyramid (seeded)."""
+def random_multiscale(seed: int = 0, filters: int = 64, kernel: int = 5, min_size: int = 8, gain: float = 10.0) -> FeatureNet:
+    """The documented offline fallback: zero-mean random 5x5 filters of norm ``gain`` on an image pyramid (seeded).
+
+    The gain puts the feature layers on the scale of the image layer (RMS about 0.5 on natural textures instead of
+    0.07), so that with equally weighted layers the loss sees structure, not only colour histograms."""
     rng = np.random.default_rng(seed)
     w = rng.standard_normal((kernel, kernel, 3, filters)).astype(np.float32)
     w -= w.mean(axis=(0, 1, 2), keepdims=True)
-    w /= np.sqrt((w**2).sum(axis=(0, 1, 2), keepdims=True))
+    w *= gain / np.sqrt((w**2).sum(axis=(0, 1, 2), keepdims=True))
     b = np.zeros((filters,), np.float32)
     info = {"features": FALLBACK_NAME, "seed": seed, "filters": filters, "kernel": kernel, "min_size": min_size,
-            "pretrained": False}
+            "gain": gain, "pretrained": False}
     return FeatureNet("pyramid", ((jnp.asarray(w), jnp.asarray(b)),), info)
 
 

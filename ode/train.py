@@ -26,7 +26,7 @@ import optax
 
 from . import __version__
 from .checkpoint import (
-    CHECKPOINT, CONFIG, LOG, RunError, checkpoint_iteration, load_checkpoint, read_config, save_checkpoint, truncate_log,
+    CHECKPOINT, CONFIG, LOG, RunError, check_kind, checkpoint_iteration, load_checkpoint, save_checkpoint, truncate_log,
     write_json,
 )
 from .config import TrainConfig
@@ -132,23 +132,25 @@ def train(
     cfg: TrainConfig,
     *,
     resume: bool = False,
+    extend_to: int | None = None,
     progress: bool = True,
     stop_after: int | None = None,
+    time_budget: float | None = None,
 ) -> dict[str, Any]:
-    """Train (or resume) a run. ``stop_after`` ends the process early after that many iterations in total, as an
-    interruption would (the test of resume uses it); the config keeps its full iteration count."""
+    """Train (or resume) a run; a resumed run uses its saved config, with ``extend_to`` total iterations if given.
+    ``stop_after`` ends early after that many iterations in total, as an interruption
+    would (the test of resume uses it); ``time_budget`` (seconds) ends early, with a checkpoint, once this call has
+    trained that long (the demo uses it to bound its wall time). The config keeps its full iteration count, so
+    ``--resume`` can finish the run."""
     from tqdm import tqdm
 
     run = Path(run_dir)
     ckpt_path = run / CHECKPOINT
     if resume:
-        saved = read_config(run)
-        if saved.get("kind") != cfg.kind:
-            raise RunError(f"{run / CONFIG}: this run is of kind '{saved.get('kind')}', not '{cfg.kind}'")
-        iters = cfg.iters if cfg.iters != TrainConfig.from_dict(saved).iters else None
-        cfg = TrainConfig.from_dict(saved)
-        if iters is not None:
-            cfg = cfg.with_iters(max(iters, cfg.iters))
+        saved = check_kind(run, cfg.kind)
+        cfg = TrainConfig.from_dict(saved)  # a resumed run keeps its own config ...
+        if extend_to:
+            cfg = cfg.extended_to(extend_to)  # ... lengthened on request
         exemplar_path = saved.get("exemplar", exemplar_path)
     elif (run / CONFIG).exists():
         raise RunError(f"{run}: already holds a run; pass --resume to continue it or choose another --out")
@@ -192,6 +194,7 @@ def train(
         h = {"iter": it, "lr": plateau.lr, "plateau_best": plateau.best, "plateau_iter": plateau.best_iter, "t0": t0}
         save_checkpoint(ckpt_path, h, {"model": model, "opt_state": opt_state, "z": z})
 
+    started = time.perf_counter()
     bar = tqdm(total=total, initial=start, disable=not progress, desc=f"train {cfg.kind}", unit="it", dynamic_ncols=True)
     losses: list[float] = []
     with open(run / LOG, "a") as log:
@@ -199,8 +202,11 @@ def train(
             phase_idx = int(np.searchsorted(bounds, i, side="right") - 1)
             phase = cfg.phases[phase_idx]
             local = i - bounds[phase_idx]
-            if local == 0 and phase_idx > 0 and i == bounds[phase_idx]:
-                opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))  # fresh optimiser per phase
+            if local == 0 and phase.fresh_optimizer:
+                opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
+            if local == 0 and phase.lr is not None:
+                plateau = Plateau(phase.lr, best_iter=i)
+            if local == 0:
                 opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
             k = local % phase.refresh
             key = jax.random.fold_in(base_key, i)
@@ -241,8 +247,12 @@ def train(
             log.flush()
             bar.set_postfix(loss=f"{loss:.4g}", steps=int(steps), lr=f"{plateau.lr:.2g}", refresh=False)
             bar.update(1)
-            if (i + 1) % cfg.checkpoint_every == 0 or i + 1 == end:
+            out_of_time = time_budget is not None and time.perf_counter() - started > time_budget
+            if (i + 1) % cfg.checkpoint_every == 0 or i + 1 == end or out_of_time:
                 checkpoint(i + 1)
+            if out_of_time:
+                end = i + 1
+                break
     bar.close()
     return {"run": str(run), "iters_done": end, "iters_total": total, "final_loss": losses[-1] if losses else None,
             "features": features.info["features"]}

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 BUNDLED_EXEMPLAR = Path(__file__).parent / "data" / "rusting_steel.webp"
+DEMO_TRAIN_BUDGET_S = 11 * 60  # the demo's training stops here at the latest, so that the whole demo fits 15 min
 
 
 def _positive(v: str) -> int:
@@ -29,11 +30,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     t.add_argument("--out", required=True, help="run folder (config.json, checkpoint.ndae, log.jsonl, previews/)")
     t.add_argument("--preset", choices=["quick", "paper"], default="quick")
-    t.add_argument("--iters", type=_positive, help="total iterations (default: the preset's)")
+    t.add_argument("--iters", type=_positive, help="total iterations (default: the preset's; with --resume: "
+                   "continue up to this many)")
     t.add_argument("--size", type=_positive, help="training resolution (default: the preset's)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--features", choices=["auto", "vgg19", "random"], help="feature network (default: the preset's)")
-    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint, "
+                   "with its saved config")
 
     s = sub.add_parser("sample", help="synthesise a new instance from a trained run")
     s.add_argument("run")
@@ -47,14 +50,18 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the whole pipeline on the bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
     d.add_argument("--iters", type=_positive, help="override the quick preset's iteration count")
+    d.add_argument("--size", type=_positive, help=argparse.SUPPRESS)
     d.add_argument("--exemplar", default=str(BUNDLED_EXEMPLAR), help=argparse.SUPPRESS)
     return p
 
 
 def cmd_train(a) -> dict:
+    from ode.checkpoint import check_kind
     from ode.config import preset
     from ode.train import train
 
+    if a.resume and (Path(a.out) / "config.json").exists():
+        check_kind(Path(a.out), a.kind)
     cfg = preset(a.kind, a.preset)
     changes = {"seed": a.seed}
     if a.size:
@@ -67,7 +74,7 @@ def cmd_train(a) -> dict:
     cfg = dataclasses.replace(cfg, **changes)
     if a.iters:
         cfg = cfg.with_iters(a.iters)
-    res = train(a.exemplar, a.out, cfg, resume=a.resume)
+    res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None)
     print(f"trained {res['iters_done']}/{res['iters_total']} iterations, final loss {res['final_loss']}, "
           f"features {res['features']}; run in {a.out}")
     return res
@@ -113,11 +120,17 @@ def cmd_demo(a) -> dict:
     out = Path(a.out)
     run = out / "run"
     cfg = preset("rgb", "quick")
+    if a.size:
+        cfg = dataclasses.replace(cfg, size=a.size)
     if a.iters:
         cfg = cfg.with_iters(a.iters)
     print(f"ndae demo: training the quick RGB preset ({cfg.iters} iterations at {cfg.size}x{cfg.size}) on "
           f"{Path(a.exemplar).name}")
-    train(a.exemplar, run, cfg, resume=(run / CONFIG).exists())
+    res = train(a.exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=DEMO_TRAIN_BUDGET_S)
+    if res["iters_done"] < res["iters_total"]:
+        print(f"ndae demo: stopped training at {res['iters_done']}/{res['iters_total']} iterations after "
+              f"{DEMO_TRAIN_BUDGET_S // 60} min (this machine is slower than the preset assumes); "
+              f"`ndae demo` again resumes it")
     loaded = load_run(run)
     n = len(loaded.meta["exemplar_times"])
     times = frame_times(cfg, n)

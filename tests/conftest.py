@@ -51,3 +51,23 @@ def tiny_config():
         preset("rgb", "quick"), size=16, frames=12, unet=UNetConfig(channels=12, widths=(8, 16), attention=True),
         phases=(PhaseConfig("global", 8, 3),), eval_every=4, checkpoint_every=4, features="random", lr=2e-3,
     )
+
+
+@pytest.fixture(scope="session")
+def trained_run(tmp_path_factory):
+    """One tiny trained RGB run shared by the sampling and CLI tests (training is the slow part)."""
+    from ode.config import PhaseConfig, preset
+    from ode.train import train
+    from ode.unet import UNetConfig
+
+    root = tmp_path_factory.mktemp("trained")
+    frames = growing_spots()
+    gif = root / "spots.gif"
+    imgs = [Image.fromarray(f) for f in frames]
+    imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=50, loop=0)
+    cfg = dataclasses.replace(
+        preset("rgb", "quick"), size=16, frames=12, unet=UNetConfig(channels=12, widths=(8, 16), attention=False),
+        phases=(PhaseConfig("global", 12, 3),), eval_every=12, checkpoint_every=12, features="random", lr=5e-3,
+    )
+    train(gif, root / "run", cfg, progress=False)
+    return root / "run", gif

@@ -1,0 +1,147 @@
+"""Training: Alg. 1's schedule, exact resume, the log, checkpoints, NaN and stiffness handling, run-folder errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ode.checkpoint import CHECKPOINT, RunError, load_checkpoint
+from ode.config import PhaseConfig
+from ode.projection import RGBVariant
+from ode.sample import load_run
+from ode.solve import StiffODEError
+from ode.train import NaNLossError, Plateau, supervision_time, train
+
+
+def _params(run):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(eqx.filter(load_run(run).model, eqx.is_inexact_array))]
+
+
+def test_stratified_supervision_times(tiny_config):
+    cfg = dataclasses.replace(tiny_config, t_start=0.0, t_end=5.0)
+    assert supervision_time(cfg, 0, 6, 0.7) == 0.0
+    assert supervision_time(cfg, 1, 6, 0.0) == 0.0 and supervision_time(cfg, 1, 6, 0.999) == pytest.approx(0.999)
+    assert supervision_time(cfg, 5, 6, 0.5) == pytest.approx(4.5)
+
+
+def test_plateau_halves_with_floor():
+    p = Plateau(lr=4e-4)
+    assert not p.update(1.0, 100, patience=200, floor=1e-4)
+    assert not p.update(1.0, 250, 200, 1e-4)
+    assert p.update(1.0, 300, 200, 1e-4) and p.lr == pytest.approx(2e-4)
+    assert not p.update(0.5, 400, 200, 1e-4)  # improvement resets
+    assert p.update(0.6, 600, 200, 1e-4) and p.lr == pytest.approx(1e-4)
+    assert not p.update(0.6, 900, 200, 1e-4) and p.lr == pytest.approx(1e-4)  # floor
+
+
+def test_resume_reproduces_uninterrupted_run(spots_gif, tmp_path, tiny_config):
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    train(spots_gif, straight, tiny_config, progress=False)
+    res = train(spots_gif, split, tiny_config, progress=False, stop_after=5)  # interrupted after iteration 5
+    assert res["iters_done"] == 5
+    # the checkpoint of iteration 4 is what is left; iteration 5's log line is dropped on resume
+    train(spots_gif, split, tiny_config, progress=False, resume=True)
+    for a, b in zip(_params(straight), _params(split)):
+        np.testing.assert_array_equal(a, b)
+    log_a = [json.loads(line) for line in (straight / "log.jsonl").read_text().splitlines()]
+    log_b = [json.loads(line) for line in (split / "log.jsonl").read_text().splitlines()]
+    assert [r["iter"] for r in log_b] == list(range(8))
+    assert [r["loss"] for r in log_a] == [r["loss"] for r in log_b]
+
+
+def test_log_schedule_and_files(spots_gif, tmp_path, tiny_config):
+    run = tmp_path / "run"
+    train(spots_gif, run, tiny_config, progress=False)
+    log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    assert len(log) == 8
+    for rec in log:
+        assert {"iter", "loss", "steps", "lr", "seconds"} <= set(rec)
+        assert rec["steps"] >= 1 and rec["seconds"] > 0 and np.isfinite(rec["loss"])
+    # R = 3: refresh at iterations 0, 3, 6 from t_I to t_S; others continue from the previous time
+    for rec in log:
+        if rec["iter"] % 3 == 0:
+            assert rec["t0"] == tiny_config.t_warmup and rec["t1"] == tiny_config.t_start
+        else:
+            assert rec["t0"] == log[rec["iter"] - 1]["t1"] and rec["t1"] > rec["t0"] - 1e-6
+    assert [r["iter"] for r in log if "eval_loss" in r] == [3, 7]
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["kind"] == "rgb" and cfg["feature_net"]["features"] == "random-multiscale-v1"
+    assert sorted(p.name for p in (run / "previews").iterdir()) == ["iter_000004.png", "iter_000008.png"]
+
+
+def test_loss_falls(spots_gif, tmp_path, tiny_config):
+    cfg = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 45, 3),), eval_every=45, checkpoint_every=45, lr=1e-2)
+    run = tmp_path / "run"
+    train(spots_gif, run, cfg, progress=False)
+    log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    first = np.mean([r["loss"] for r in log[:6]])
+    last = np.mean([r["loss"] for r in log[-6:]])
+    assert last < 0.3 * first, (first, last)
+
+
+def test_nan_loss_stops_and_keeps_last_checkpoint(spots_gif, tmp_path, tiny_config, monkeypatch):
+    run = tmp_path / "run"
+    train(spots_gif, run, tiny_config, progress=False, stop_after=4)
+    before = (run / CHECKPOINT).read_bytes()
+    original = RGBVariant.loss
+    monkeypatch.setattr(RGBVariant, "loss", lambda self, *a: original(self, *a) * jnp.nan)
+    with pytest.raises(NaNLossError, match="iteration 4") as e:
+        train(spots_gif, run, tiny_config, progress=False, resume=True)
+    assert "\n" not in str(e.value) and "untouched" in str(e.value)
+    assert (run / CHECKPOINT).read_bytes() == before
+
+
+def test_stiff_field_stops_with_clear_error(spots_gif, tmp_path, tiny_config, monkeypatch):
+    original = RGBVariant.init_model
+
+    def stiff(self, unet, key):
+        m = original(self, unet, key)
+        return eqx.tree_at(lambda m: m.field.head.weight, m, jnp.full(m.field.head.weight.shape, 300.0))
+
+    monkeypatch.setattr(RGBVariant, "init_model", stiff)
+    cfg = dataclasses.replace(tiny_config, max_steps=4)
+    with pytest.raises(StiffODEError, match="max_steps=4"):
+        train(spots_gif, tmp_path / "run", cfg, progress=False)
+
+
+def test_run_folder_errors(spots_gif, tmp_path, tiny_config):
+    run = tmp_path / "run"
+    train(spots_gif, run, tiny_config, progress=False, stop_after=4)
+    with pytest.raises(RunError, match="already holds a run"):
+        train(spots_gif, run, tiny_config, progress=False)
+    with pytest.raises(RunError, match="of kind 'rgb', not 'svbrdf'"):
+        train(spots_gif, run, dataclasses.replace(tiny_config, kind="svbrdf"), progress=False, resume=True)
+    data = (run / CHECKPOINT).read_bytes()
+    (run / CHECKPOINT).write_bytes(data[: len(data) // 2])
+    with pytest.raises(RunError, match="corrupt or incompatible checkpoint") as e:
+        load_run(run)
+    assert "\n" not in str(e.value)
+    (run / CHECKPOINT).write_bytes(b"garbage")
+    with pytest.raises(RunError, match="bad magic"):
+        load_checkpoint(run / CHECKPOINT, None)
+
+
+def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
+    """Times are traced: after the first iteration, new supervision times (and refreshes) reuse the compiled step."""
+    from ode import train as T
+
+    counts = []
+    original = T.make_train_step
+
+    def counting(opt, cfg):
+        step = original(opt, cfg)
+        counts.append(step)
+        return step
+
+    import unittest.mock as um
+
+    with um.patch.object(T, "make_train_step", counting):
+        train(spots_gif, tmp_path / "run", tiny_config, progress=False)
+    step = counts[0]
+    assert step._cached._cache_size() == 1
