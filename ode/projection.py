@@ -57,6 +57,3 @@ def make_variant(kind: str, features: FeatureNet, distance: str = "swd", penalty
         return RGBVariant(features, distance=distance, penalty_weight=penalty_weight)
     raise ValueError(f"unknown kind '{kind}' (this version trains: rgb)")
 
-
-def to_uint8(image: Array) -> "jnp.ndarray":
-    return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)

@@ -109,7 +109,7 @@ def cmd_sample(a) -> dict:
 def cmd_demo(a) -> dict:
     import numpy as np
 
-    from export.media import side_by_side, write_gif, write_mp4
+    from export.media import side_by_side, write_gif, write_mp4, write_png_sequence
     from ode.checkpoint import CONFIG
     from ode.config import preset
     from ode.exemplar import load_exemplar
@@ -137,21 +137,26 @@ def cmd_demo(a) -> dict:
     size = 2 * cfg.size
     images, steps = sample_images(loaded, size, times, seed=1)
     sample_dir = out / "sample"
-    from export.media import write_png_sequence
-
     write_png_sequence(images, sample_dir / "frames")
     ex = load_exemplar(a.exemplar, size, n, cfg.t_start, cfg.t_end)
     both = side_by_side(ex.frames[ex.index_at(times)], images)
     up = max(1, 256 // size)
     mp4 = write_mp4(both, out / "side_by_side.mp4", upscale=up)
     gif = write_gif(both, out / "side_by_side.gif", upscale=up)
-    tiled = np.tile(images[-1], (2, 2, 1))
     from PIL import Image
 
-    Image.fromarray((tiled * 255 + 0.5).astype(np.uint8)).resize((4 * size * up // 2, 4 * size * up // 2), Image.NEAREST).save(out / "tiled_last_frame.png")
+    from export.media import to_uint8
+
+    tiled = np.tile(images[-1], (2, 2, 1))
+    Image.fromarray(to_uint8(tiled)).resize((2 * size * up, 2 * size * up), Image.NEAREST).save(out / "tiled_last_frame.png")
+    picks = np.linspace(0, n - 1, 6).round().astype(int)
+    strip = np.concatenate([np.concatenate(list(ex.frames[ex.index_at(times[picks])]), axis=1),
+                            np.concatenate(list(images[picks]), axis=1)], axis=0)
+    Image.fromarray(to_uint8(strip)).resize((strip.shape[1] * 2, strip.shape[0] * 2), Image.NEAREST).save(out / "strip.png")
     wall = time.perf_counter() - tic
     summary = {"wall_seconds": round(wall, 1), "run": str(run), "sample_frames": str(sample_dir / "frames"),
                "side_by_side_mp4": str(mp4), "side_by_side_gif": str(gif), "tiled": str(out / "tiled_last_frame.png"),
+               "strip": str(out / "strip.png"), "train_iterations": loaded.iteration,
                "sample_size": size, "solver_steps": steps, "features": loaded.meta["feature_net"]["features"]}
     (out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"\nndae demo finished in {wall / 60:.1f} min. Results:")
@@ -159,6 +164,7 @@ def cmd_demo(a) -> dict:
     print(f"  synthesised frames ({size}x{size}, twice the training size): {sample_dir / 'frames'}")
     print(f"  exemplar | synthesis video: {mp4}  (and {gif.name})")
     print(f"  2x2 tiling of the last frame (seamless): {out / 'tiled_last_frame.png'}")
+    print(f"  exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}")
     return summary
 
 
