@@ -42,7 +42,7 @@ def write_mp4(images: Float[np.ndarray, "n h w 3"], path: str | Path, fps: float
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     iio.imwrite(path, _even(frames), plugin="FFMPEG", fps=fps, codec="libx264", quality=8, macro_block_size=1,
-                output_params=["-pix_fmt", "yuv420p"])
+                pixelformat="yuv420p")
     return path
 
 
