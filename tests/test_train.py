@@ -76,7 +76,7 @@ def test_log_schedule_and_files(spots_gif, tmp_path, tiny_config):
 
 
 def test_loss_falls(spots_gif, tmp_path, tiny_config):
-    cfg = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 45, 3),), eval_every=45, checkpoint_every=45, lr=1e-2)
+    cfg = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 90, 1),), eval_every=90, checkpoint_every=90, lr=1e-2)
     run = tmp_path / "run"
     train(spots_gif, run, cfg, progress=False)
     log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
