@@ -12,7 +12,8 @@ from PIL import Image
 
 os.environ.setdefault("NDAE_OFFLINE", "1")  # never try to download VGG-19 from the tests
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "exemplars"
+# the bundled copy of ../shared/data/exemplars/rusting_steel.webp, so the suite runs in any checkout
+RUSTING_STEEL = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "rusting_steel.webp"
 
 
 def growing_spots(n: int = 12, size: int = 32, seed: int = 0) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from conftest import SHARED, growing_spots
+from conftest import RUSTING_STEEL, growing_spots
 from ode.exemplar import ExemplarError, load_exemplar, resample_indices
 
 
@@ -45,7 +45,7 @@ def test_index_at_is_floor_of_time(spots_gif):
 
 
 def test_real_webp_exemplar_resampled():
-    ex = load_exemplar(SHARED / "rusting_steel.webp", 32, 10, 0.0, 5.0)
+    ex = load_exemplar(RUSTING_STEEL, 32, 10, 0.0, 5.0)
     assert ex.frames.shape == (10, 32, 32, 3)
     assert 0.0 <= ex.frames.min() and ex.frames.max() <= 1.0
 

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import SHARED
+from conftest import RUSTING_STEEL
 from ode import features as F
 from ode.torch_weights import UnsafePickleError, load_state_dict
 from torch_format import write_legacy, write_zip
@@ -137,7 +137,7 @@ def test_fallback_features_synthesise_texture_structure():
     from ode.losses import sliced_wasserstein
 
     size = 48
-    ex = load_exemplar(SHARED / "rusting_steel.webp", size, 100, 0.0, 5.0)
+    ex = load_exemplar(RUSTING_STEEL, size, 100, 0.0, 5.0)
     target = jnp.asarray(ex.frames[70])
     net = F.random_multiscale(0)
     tf = net(target)
