@@ -14,9 +14,14 @@ def to_uint8(images: Float[np.ndarray, "... 3"]) -> np.ndarray:
 
 
 def write_png_sequence(images: Float[np.ndarray, "n h w 3"], folder: str | Path, prefix: str = "frame") -> list[Path]:
-    """Numbered PNGs ``prefix_0000.png`` ... in ``folder`` (created)."""
+    """Numbered PNGs ``prefix_0000.png`` ... in ``folder`` (created). Frames of an earlier, longer sequence with the
+    same prefix are removed, so the folder always holds exactly one sequence."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob(f"{prefix}_*.png"):
+        suffix = old.stem[len(prefix) + 1 :]
+        if suffix.isdigit() and int(suffix) >= len(images):
+            old.unlink()
     paths = []
     for i, img in enumerate(to_uint8(images)):
         p = folder / f"{prefix}_{i:04d}.png"

@@ -70,6 +70,9 @@ def test_cli_default_frame_count_is_the_exemplars(trained_run, tmp_path):
     out = tmp_path / "d"
     assert main(["sample", str(trained_run[0]), "--out", str(out)]) == 0
     assert len(list((out / "frames").glob("*.png"))) == 12
+    # sampling again with fewer frames leaves exactly one sequence in the folder
+    assert main(["sample", str(trained_run[0]), "--out", str(out), "--frames", "4"]) == 0
+    assert sorted(p.name for p in (out / "frames").glob("*.png")) == [f"frame_{i:04d}.png" for i in range(4)]
 
 
 def _cli(args, tmp_path):
