@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .features import FeatureNet
@@ -37,6 +36,10 @@ class RGBVariant(eqx.Module):
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
+
+    def ode_size(self, cfg) -> int:
+        """The spatial size the ODE is trained at: the exemplar's (svBRDF trains at crop size)."""
+        return cfg.size
 
     def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]:
         return z[..., :3] * 0.5 + 0.5

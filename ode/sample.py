@@ -18,7 +18,7 @@ from .checkpoint import CHECKPOINT, load_checkpoint, read_config, RunError
 from .config import TrainConfig
 from .projection import make_variant
 from .solve import check_solve, solve
-from .train import _tree_like, make_optimizer
+from .train import make_optimizer, state_template
 
 
 @dataclasses.dataclass
@@ -40,7 +40,7 @@ def load_run(run_dir: str | Path, features=None) -> LoadedRun:
     except (KeyError, TypeError, ValueError) as e:
         raise RunError(f"{run / 'config.json'}: not an ndae run config ({e})") from None
     variant = make_variant(cfg.kind, features, cfg.distance, cfg.penalty_weight)
-    like = _tree_like(variant, cfg, make_optimizer(cfg.lr))
+    like = state_template(variant, cfg, make_optimizer(cfg.lr))
     header, state = load_checkpoint(run / CHECKPOINT, like)
     return LoadedRun(run, cfg, meta, variant, state["model"], int(header["iter"]))
 

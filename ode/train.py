@@ -108,9 +108,11 @@ def make_eval(cfg: TrainConfig) -> Callable:
     return evaluate
 
 
-def _tree_like(variant, cfg: TrainConfig, opt) -> dict[str, Any]:
+def state_template(variant, cfg: TrainConfig, opt) -> dict[str, Any]:
+    """A fresh training state (model, optimiser state, online ODE state): the start of a run and the structure a
+    checkpoint is read into."""
     model = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
-    ode_size = variant.ode_size(cfg) if hasattr(variant, "ode_size") else cfg.size
+    ode_size = variant.ode_size(cfg)
     return {
         "model": model,
         "opt_state": opt.init(eqx.filter(model, eqx.is_inexact_array)),
@@ -159,7 +161,7 @@ def train(
     features = load_features(cfg.features, seed=cfg.seed)
     variant = make_variant(cfg.kind, features, cfg.distance, cfg.penalty_weight)
     opt = make_optimizer(cfg.lr)
-    like = _tree_like(variant, cfg, opt)
+    like = state_template(variant, cfg, opt)
     run.mkdir(parents=True, exist_ok=True)
 
     header: dict[str, Any] = {"iter": 0, "lr": cfg.lr, "plateau_best": math.inf, "plateau_iter": 0, "t0": cfg.t_warmup}

@@ -83,8 +83,9 @@ def test_vgg19_loader_verifies_hash_caches_and_runs(tmp_path, monkeypatch):
     assert [f.shape for f in feats] == [(32, 32, 3), (32, 32, 64), (16, 16, 128), (8, 8, 256), (4, 4, 512), (2, 2, 512)]
     # the cache gives the same network
     again = F.load_vgg19(path)
-    for (a, b), (c, d) in zip(net.weights, again.weights):
-        np.testing.assert_array_equal(a, c)
+    for (w1, b1), (w2, b2) in zip(net.weights, again.weights):
+        np.testing.assert_array_equal(w1, w2)
+        np.testing.assert_array_equal(b1, b2)
     # torch's OIHW became HWIO
     np.testing.assert_array_equal(net.weights[0][0][:, :, 1, 5], sd["features.0.weight"][5, 1])
 
