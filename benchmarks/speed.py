@@ -107,6 +107,19 @@ def one_synth(size: int, field: str, run: str | None) -> dict:
             "peak_rss_gb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)}
 
 
+_TABLES = {
+    "train": ("training iteration, RGB paper network (seconds, median of 3 after the first call)",
+              "size | field | refresh s (steps) | generation s (steps) | first call s | peak RSS GB | features",
+              lambda r: [f"{r['size']}^2", r["field"], f"{r['refresh_s']} ({r['refresh_steps']})",
+                         f"{r['generation_s']} ({r['generation_steps']})", r["refresh_first_call_s"], r["peak_rss_gb"],
+                         r["features"]]),
+    "synth": ("whole trajectory t_I..t_E, 100 frames",
+              "size | field | seconds | steps | frames/s | NFE/frame | first call s | peak RSS GB",
+              lambda r: [f"{r['size']}^2", r["field"], r["seconds"], r["steps"], r["fps"], r["nfe_per_frame"],
+                         r["first_call_s"], r["peak_rss_gb"]]),
+}
+
+
 def _subprocess(args: list[str]) -> dict:
     out = subprocess.run([sys.executable, __file__, "--one", *args], capture_output=True, text=True, cwd=ROOT)
     if out.returncode:
@@ -135,19 +148,12 @@ def main() -> None:
     if a.json:
         print(json.dumps({"machine": f"{os.cpu_count()} CPU cores", "rows": rows}, indent=2))
         return
-    print("training iteration, RGB paper network (seconds, median of 3 after the first call)")
-    print("size | field | refresh s (steps) | generation s (steps) | first call s | peak RSS GB | features")
-    for r in rows:
-        if r["what"] == "train":
-            print(f"{r['size']}^2 | {r['field']} | {r['refresh_s']} ({r['refresh_steps']}) | {r['generation_s']} "
-                  f"({r['generation_steps']}) | {r['refresh_first_call_s']} | {r['peak_rss_gb']} | {r['features']}")
-    print("\nwhole trajectory t_I..t_E, 100 frames")
-    print("size | field | seconds | steps | frames/s | NFE/frame | first call s | peak RSS GB")
-    for r in rows:
-        if r["what"] == "synth":
-            print(f"{r['size']}^2 | {r['field']} | {r['seconds']} | {r['steps']} | {r['fps']} | {r['nfe_per_frame']} | "
-                  f"{r['first_call_s']} | {r['peak_rss_gb']}")
-
+    for what, (title, header, cells) in _TABLES.items():
+        print(f"{title}\n{header}")
+        for r in rows:
+            if r["what"] == what:
+                print(" | ".join(str(c) for c in cells(r)))
+        print()
 
 if __name__ == "__main__":
     main()

@@ -74,7 +74,6 @@ class TrainConfig:
             left -= n
         return dataclasses.replace(self, phases=tuple(phases))
 
-
     def extended_to(self, iters: int) -> "TrainConfig":
         """The same schedule with the last phase lengthened so the total is ``iters`` (resuming for longer keeps
         every iteration already done the same)."""
