@@ -1,0 +1,63 @@
+"""Flash rendering of svBRDF maps (METHOD.md): pixel = f(wi, wo) cos_i I / d^2 for a point light of intensity I
+at (x, y, 1), seen from the pinhole at (0, 0, 1); then tone mapping clip(., 1e-6, 1)^(1/2.2).
+
+``shade`` works on any batch of surface points (a frame, a crop at its true position, shuffled pixels), so one
+function serves the centre render, novel flashes, the crop loss and the shuffled-pixel init loss."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .brdf import cook_torrance
+from .geometry import CAMERA, LIGHT_Z
+from .normals import height_to_normal, shading_frame
+
+
+class SvbrdfMaps(NamedTuple):
+    """One svBRDF: diffuse and specular albedo, roughness (alpha_u, alpha_v) and height, on any leading shape."""
+
+    diffuse: Float[Array, "... 3"]
+    specular: Float[Array, "... 3"]
+    roughness: Float[Array, "... 2"]
+    height: Float[Array, "..."]
+
+    def normal(self) -> Float[Array, "h w 3"]:
+        return height_to_normal(self.height)
+
+
+def _unit(v):
+    return v / jnp.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def shade(
+    maps: SvbrdfMaps, normal: Float[Array, "... 3"], points: Float[Array, "... 2"], light: Float[Array, " 2"],
+    intensity: Array,
+) -> Float[Array, "... 3"]:
+    """Linear pixel values of the maps at surface points (x, y, 0) with the given unit normals."""
+    p = jnp.concatenate([points, jnp.zeros_like(points[..., :1])], axis=-1)
+    to_light = jnp.stack([light[0], light[1], jnp.asarray(LIGHT_Z, points.dtype)]) - p
+    d2 = jnp.sum(jnp.square(to_light), axis=-1)
+    wi, wo = _unit(to_light), _unit(jnp.asarray(CAMERA, points.dtype) - p)
+    t, b = shading_frame(normal)
+
+    def local(v):
+        return jnp.stack([jnp.sum(v * t, -1), jnp.sum(v * b, -1), jnp.sum(v * normal, -1)], axis=-1)
+
+    wi_l, wo_l = local(wi), local(wo)
+    f = cook_torrance(wi_l, wo_l, maps.diffuse, maps.specular, maps.roughness[..., 0], maps.roughness[..., 1])
+    return f * (jnp.maximum(wi_l[..., 2], 0.0) * intensity / d2)[..., None]
+
+
+def tonemap(x: Array) -> Array:
+    return jnp.power(jnp.clip(x, 1e-6, 1.0), 1.0 / 2.2)
+
+
+def render(
+    maps: SvbrdfMaps, points: Float[Array, "h w 2"], light: Float[Array, " 2"], intensity: Array, flat: bool = False,
+) -> Float[Array, "h w 3"]:
+    """Tone-mapped flash render of (h, w) maps at the given pixel centres; ``flat`` ignores the height."""
+    n = jnp.zeros_like(maps.diffuse).at[..., 2].set(1.0) if flat else maps.normal()
+    return tonemap(shade(maps, n, points, jnp.asarray(light, points.dtype), intensity))

@@ -1,0 +1,24 @@
+"""Height -> normal and the shading frame (METHOD.md): central differences with edge padding,
+n = normalize(-dh/dx, -dh/dy, 1) with derivatives per pixel and +y pointing up the image (row 0 is +y);
+tangent = world x orthogonalised against n, bitangent = n x tangent."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+
+def height_to_normal(height: Float[Array, "h w"]) -> Float[Array, "h w 3"]:
+    p = jnp.pad(height, 1, mode="edge")
+    dhdx = (p[1:-1, 2:] - p[1:-1, :-2]) * 0.5
+    dhdy = (p[:-2, 1:-1] - p[2:, 1:-1]) * 0.5  # the row above is +y
+    n = jnp.stack([-dhdx, -dhdy, jnp.ones_like(height)], axis=-1)
+    return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def shading_frame(n: Float[Array, "... 3"]) -> tuple[Float[Array, "... 3"], Float[Array, "... 3"]]:
+    """(tangent, bitangent) of unit normals n: the tangent follows world x (the u roughness axis)."""
+    x = jnp.zeros_like(n).at[..., 0].set(1.0)
+    t = x - n * n[..., :1]
+    t = t / jnp.linalg.norm(t, axis=-1, keepdims=True)
+    return t, jnp.cross(n, t)
