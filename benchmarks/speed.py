@@ -35,7 +35,7 @@ def _model(field: str, run: str | None):
     from ode.projection import make_variant
 
     cfg = preset("rgb", "paper")
-    variant = make_variant("rgb", load_features("auto", quiet=True))
+    variant = make_variant(cfg, load_features("auto", quiet=True))
     if run:
         from ode.sample import load_run
 

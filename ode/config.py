@@ -46,6 +46,12 @@ class TrainConfig:
     max_steps: int = 512  # solver step budget per training solve; exceeding it is a "stiff ODE" error
     features: str = "auto"  # "auto" | "vgg19" | "random"
     seed: int = 0
+    # svBRDF only: the ODE runs at crop size; each iteration averages ``crops`` random crops (local loss) or pixel
+    # shuffles (init loss) of the size x size exemplar frame
+    crop: int = 0
+    crops: int = 36
+    brdf: str = "anisotropic"  # or "isotropic" (one roughness channel; the latent has one channel less)
+    height_weight: float = 1.0  # init phase: weight of the squared penalty pulling the height map to zero
 
     @property
     def iters(self) -> int:
@@ -63,6 +69,20 @@ class TrainConfig:
         d["phases"] = tuple(PhaseConfig(**p) for p in d["phases"])
         fields = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in fields})
+
+    def check(self) -> None:
+        """One-line ValueErrors for sizes the network or the crop loss cannot use."""
+        m = self.unet.multiple
+        if self.kind == "svbrdf":
+            from .projection import map_channels
+
+            if not 0 < self.crop <= self.size or self.crop % m:
+                raise ValueError(f"crop size {self.crop} must be a positive multiple of {m} and at most the frame "
+                                 f"size {self.size}")
+            if self.unet.channels < map_channels(self.brdf) + 1:
+                raise ValueError(f"{self.unet.channels} latent channels cannot hold the {self.brdf} maps and a height")
+        elif self.size % m:
+            raise ValueError(f"size {self.size} must be a multiple of {m} for this network")
 
     def with_iters(self, iters: int) -> "TrainConfig":
         """Scale every phase so that they add up to ``iters`` (at least one iteration each)."""
@@ -107,4 +127,41 @@ _RGB_QUICK = dataclasses.replace(
     lr=3e-3, lr_min=2.5e-4, eval_every=100, checkpoint_every=50, plateau_patience=200, features="auto",
 )
 
-_PRESETS = {("rgb", "paper"): _RGB_PAPER, ("rgb", "quick"): _RGB_QUICK}
+# svBRDF (METHOD.md): 256^2 flash-lit frames, ODE at 128^2 crops, 20k init iterations (R = 2) then 40k local-crop
+# iterations (R = 6) with a fresh optimiser state; 2 levels 64/128, no attention; 9 map + 9 free channels.
+_SVBRDF_PAPER = TrainConfig(
+    kind="svbrdf", preset="paper", size=256, frames=100, t_warmup=-2.0, t_start=0.0, t_end=10.0,
+    unet=UNetConfig(channels=18, widths=(64, 128), attention=False),
+    phases=(PhaseConfig("init", 20_000, 2), PhaseConfig("local", 40_000, 6, fresh_optimizer=True, lr=5e-4)),
+    crop=128, crops=36, eval_every=500, checkpoint_every=1000, plateau_patience=2500,
+)
+
+# quick: sized so that train + sample fit 20 minutes on 2 CPU cores (README): 64^2 frames, 32^2 crops, 4 crops or
+# shuffles, widths 16/32. The init loss teaches the field a strong pull towards the target (measured: about 12
+# solver steps per time unit at any learning rate from 5e-4 to 3e-3, so a supervision at t = 10 costs ~120 steps),
+# so the generation part of an iteration dominates; the warm-up is trained alone first (R = 1, cheap), then the
+# paper's phases at the paper's learning rate (higher rates made the field stiffer still: 200-270 steps).
+_SVBRDF_QUICK = dataclasses.replace(
+    _SVBRDF_PAPER, preset="quick", size=64, crop=32, crops=4,
+    unet=UNetConfig(channels=18, widths=(16, 32), attention=False),
+    phases=(PhaseConfig("init", 300, 1, lr=3e-3), PhaseConfig("init", 300, 2, lr=5e-4),
+            PhaseConfig("local", 700, 6, fresh_optimizer=True, lr=5e-4)),
+    lr=3e-3, lr_min=1e-4, eval_every=50, checkpoint_every=25, plateau_patience=200,
+)
+
+
+def with_brdf(cfg: TrainConfig, brdf: str) -> TrainConfig:
+    """An svBRDF config with the anisotropic or isotropic model (the latent loses one channel for isotropic)."""
+    from .projection import map_channels
+
+    if cfg.kind != "svbrdf":
+        raise ValueError("--brdf applies to --kind svbrdf only")
+    free = cfg.unet.channels - map_channels(cfg.brdf) - 1
+    unet = dataclasses.replace(cfg.unet, channels=map_channels(brdf) + 1 + free)
+    return dataclasses.replace(cfg, brdf=brdf, unet=unet)
+
+
+_PRESETS = {
+    ("rgb", "paper"): _RGB_PAPER, ("rgb", "quick"): _RGB_QUICK,
+    ("svbrdf", "paper"): _SVBRDF_PAPER, ("svbrdf", "quick"): _SVBRDF_QUICK,
+}

@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
+import renderer
+
 from .features import FeatureNet
-from .losses import LOSSES, range_penalty_l1
+from .losses import LOSSES, range_penalty_l1, range_penalty_l2
 from .unet import UNet, UNetConfig
+
+CENTRE_LIGHT = renderer.LIGHTS["centre"]  # the capture flash, next to the lens
 
 
 class Model(eqx.Module):
@@ -25,14 +30,17 @@ class Model(eqx.Module):
         return self.field(t, z)
 
 
+def _noise(key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
+    return jax.random.normal(key, (size, size, channels))
+
+
 class RGBVariant(eqx.Module):
     """C = 3 + 9 channels; image = first 3 channels mapped from [-1, 1] to [0, 1]; global texture loss."""
 
-    features: FeatureNet
+    features: FeatureNet | None
     distance: str = eqx.field(static=True, default="swd")
     penalty_weight: float = eqx.field(static=True, default=100.0)
     kind: str = eqx.field(static=True, default="rgb")
-    image_channels: int = eqx.field(static=True, default=3)
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
@@ -51,12 +59,111 @@ class RGBVariant(eqx.Module):
         d = LOSSES[self.distance](self.features(image), self.features(target), key)
         return d + self.penalty_weight * range_penalty_l1(image)
 
-    def noise(self, key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
-        return jax.random.normal(key, (size, size, channels))
+    noise = staticmethod(_noise)
 
 
-def make_variant(kind: str, features: FeatureNet, distance: str = "swd", penalty_weight: float = 100.0):
-    if kind == "rgb":
-        return RGBVariant(features, distance=distance, penalty_weight=penalty_weight)
-    raise ValueError(f"unknown kind '{kind}' (this version trains: rgb)")
+def map_channels(brdf: str) -> int:
+    """Latent channels holding BRDF maps before the height channel: 8 anisotropic, 7 isotropic."""
+    return {"anisotropic": 8, "isotropic": 7}[brdf]
 
+
+class SVBRDFVariant(eqx.Module):
+    """C = 9 + 9 channels (8 + 9 isotropic): channels 0-7 in [-1, 1] -> [0, 1] are diffuse RGB, specular RGB,
+    roughness u, v (one roughness isotropic); the next is a raw height map; the rest are free. Appearance = flash
+    render of the maps with a learned light intensity (``model.extra['log_intensity']``).
+
+    The ODE runs at ``crop`` size while exemplar frames are ``full`` size. Losses: ``init`` compares renders of the
+    latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
+    directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
+    rendered as a crop at a random true position with the same crop of the frame. Both average ``crops`` draws."""
+
+    features: FeatureNet | None
+    full: int = eqx.field(static=True)
+    crop: int = eqx.field(static=True)
+    crops: int = eqx.field(static=True, default=36)
+    brdf: str = eqx.field(static=True, default="anisotropic")
+    distance: str = eqx.field(static=True, default="swd")
+    penalty_weight: float = eqx.field(static=True, default=100.0)
+    height_weight: float = eqx.field(static=True, default=1.0)
+    kind: str = eqx.field(static=True, default="svbrdf")
+
+    def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
+        return Model(UNet(unet, key=key), {"log_intensity": jnp.zeros(())})
+
+    def ode_size(self, cfg) -> int:
+        return cfg.crop
+
+    def intensity(self, model: Model) -> Float[Array, ""]:
+        return jnp.exp(model.extra["log_intensity"])
+
+    def raw_maps(self, z: Float[Array, "... c"]) -> renderer.SvbrdfMaps:
+        """The maps as the latent holds them (may leave their range; the penalty sees these)."""
+        mc = map_channels(self.brdf)
+        v = z[..., :mc] * 0.5 + 0.5
+        rough = v[..., 6:8] if mc == 8 else jnp.concatenate([v[..., 6:7], v[..., 6:7]], axis=-1)
+        return renderer.SvbrdfMaps(v[..., 0:3], v[..., 3:6], rough, z[..., mc])
+
+    def maps(self, z: Float[Array, "... c"]) -> renderer.SvbrdfMaps:
+        """The maps clipped to their valid ranges: what is rendered and exported."""
+        m = self.raw_maps(z)
+        return renderer.SvbrdfMaps(jnp.clip(m.diffuse, 0.0, 1.0), jnp.clip(m.specular, 0.0, 1.0),
+                                   jnp.clip(m.roughness, renderer.ALPHA_MIN, 1.0), m.height)
+
+    def render(self, model: Model, z: Float[Array, "s s c"], light=CENTRE_LIGHT) -> Float[Array, "s s 3"]:
+        """The latent seen as a whole frame of its own size under a flash at ``light`` (x, y)."""
+        return renderer.render(self.maps(z), renderer.frame_points(z.shape[0]), light, self.intensity(model))
+
+    def appearance(self, model: Model, z: Float[Array, "s s c"]) -> Float[Array, "s s 3"]:
+        return self.render(model, z)
+
+    def _penalty(self, z) -> Float[Array, ""]:
+        return self.penalty_weight * range_penalty_l2(z[..., : map_channels(self.brdf)] * 0.5 + 0.5)
+
+    def _init_loss(self, model, z, target, key) -> Float[Array, ""]:
+        n = self.crop * self.crop
+        maps = self.maps(z.reshape(n, -1))
+        flat = jnp.zeros((n, 3)).at[:, 2].set(1.0)
+        target = target.reshape(-1, 3)
+        light = jnp.asarray(CENTRE_LIGHT)
+
+        def one(k):
+            idx = jax.random.permutation(k, self.full * self.full)[:n]
+            points = renderer.pixel_points(self.full, (idx // self.full).astype(jnp.float32), (idx % self.full).astype(jnp.float32))
+            pred = renderer.tonemap(renderer.shade(maps, flat, points, light, self.intensity(model)))
+            return jnp.mean(jnp.square(pred - target[idx]))
+
+        err = jnp.mean(jax.vmap(one)(jax.random.split(key, self.crops)))
+        return err + self.height_weight * jnp.mean(jnp.square(z[..., map_channels(self.brdf)]))
+
+    def _local_loss(self, model, z, target, key) -> Float[Array, ""]:
+        maps = self.maps(z)
+        c = self.crop
+
+        def one(k):
+            kp, kd = jax.random.split(k)
+            row, col = jax.random.randint(kp, (2,), 0, self.full - c + 1)
+            points = renderer.crop_points(self.full, c, row.astype(jnp.float32), col.astype(jnp.float32))
+            pred = renderer.render(maps, points, CENTRE_LIGHT, self.intensity(model))
+            tgt = jax.lax.dynamic_slice(target, (row, col, 0), (c, c, 3))
+            return LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
+
+        return jnp.mean(jax.vmap(one)(jax.random.split(key, self.crops)))
+
+    def loss(self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "s s 3"], key) -> Float[Array, ""]:
+        if phase == "init":
+            return self._init_loss(model, z, target, key) + self._penalty(z)
+        if phase == "local":
+            return self._local_loss(model, z, target, key) + self._penalty(z)
+        raise ValueError(f"svBRDF variant has no '{phase}' loss (init, local)")
+
+    noise = staticmethod(_noise)
+
+
+def make_variant(cfg, features: FeatureNet | None):
+    """The variant a run config describes (``features`` is only needed to evaluate texture losses)."""
+    if cfg.kind == "rgb":
+        return RGBVariant(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight)
+    if cfg.kind == "svbrdf":
+        return SVBRDFVariant(features, full=cfg.size, crop=cfg.crop, crops=cfg.crops, brdf=cfg.brdf,
+                             distance=cfg.distance, penalty_weight=cfg.penalty_weight, height_weight=cfg.height_weight)
+    raise ValueError(f"unknown kind '{cfg.kind}' (rgb, svbrdf)")

@@ -14,6 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+import renderer
+
 from .checkpoint import CHECKPOINT, load_checkpoint, read_config, RunError
 from .config import TrainConfig
 from .projection import make_variant
@@ -39,7 +41,7 @@ def load_run(run_dir: str | Path, features=None) -> LoadedRun:
         cfg = TrainConfig.from_dict(meta)
     except (KeyError, TypeError, ValueError) as e:
         raise RunError(f"{run / 'config.json'}: not an ndae run config ({e})") from None
-    variant = make_variant(cfg.kind, features, cfg.distance, cfg.penalty_weight)
+    variant = make_variant(cfg, features)
     like = state_template(variant, cfg, make_optimizer(cfg.lr))
     header, state = load_checkpoint(run / CHECKPOINT, like)
     return LoadedRun(run, cfg, meta, variant, state["model"], int(header["iter"]))
@@ -79,3 +81,42 @@ def sample_images(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0
     zs, steps = sample_latents(loaded, size, times, seed)
     images = jax.vmap(lambda z: loaded.variant.appearance(loaded.model, z))(zs)
     return np.clip(np.asarray(images), 0.0, 1.0), steps
+
+
+def require_svbrdf(loaded: LoadedRun, what: str) -> None:
+    if loaded.config.kind != "svbrdf":
+        raise RunError(f"{loaded.path / 'config.json'}: is a '{loaded.config.kind}' run; {what} needs an svBRDF run "
+                       f"(ndae train --kind svbrdf)")
+
+
+def sample_maps(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) -> tuple[renderer.SvbrdfMaps, int]:
+    """svBRDF maps (leading axis = frame; clipped to their valid ranges, numpy) at ``times``, and solver steps.
+    The same run, seed, size and times give exactly the same maps (``ndae sample`` and ``ndae relight`` agree)."""
+    require_svbrdf(loaded, "sampling maps")
+    zs, steps = sample_latents(loaded, size, times, seed)
+    maps = jax.vmap(loaded.variant.maps)(zs)
+    return renderer.SvbrdfMaps(*(np.asarray(a) for a in maps)), steps
+
+
+@jax.jit
+def _render_frames(maps: renderer.SvbrdfMaps, lights, intensity):
+    points = renderer.frame_points(maps.height.shape[1])
+    return jax.vmap(lambda m, light: renderer.render(m, points, light, intensity))(maps, lights)
+
+
+def render_frames(loaded: LoadedRun, maps: renderer.SvbrdfMaps, lights) -> np.ndarray:
+    """Flash renders (N, S, S, 3) in [0, 1] of per-frame maps; ``lights`` is one (x, y) for all frames or (N, 2)."""
+    n = maps.height.shape[0]
+    lights = np.broadcast_to(np.asarray(lights, np.float32), (n, 2))
+    intensity = loaded.variant.intensity(loaded.model)
+    return np.asarray(_render_frames(maps, jnp.asarray(lights), intensity))
+
+
+@jax.jit
+def _normals(height):
+    return jax.vmap(renderer.height_to_normal)(height)
+
+
+def normals(maps: renderer.SvbrdfMaps) -> np.ndarray:
+    """Normal maps (N, S, S, 3) of per-frame maps (unit vectors, z up)."""
+    return np.asarray(_normals(jnp.asarray(maps.height)))

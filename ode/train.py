@@ -157,9 +157,10 @@ def train(
     elif (run / CONFIG).exists():
         raise RunError(f"{run}: already holds a run; pass --resume to continue it or choose another --out")
 
+    cfg.check()
     exemplar: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
     features = load_features(cfg.features, seed=cfg.seed)
-    variant = make_variant(cfg.kind, features, cfg.distance, cfg.penalty_weight)
+    variant = make_variant(cfg, features)
     opt = make_optimizer(cfg.lr)
     like = state_template(variant, cfg, opt)
     run.mkdir(parents=True, exist_ok=True)
@@ -206,8 +207,8 @@ def train(
             local = i - bounds[phase_idx]
             if local == 0 and phase.fresh_optimizer:
                 opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
-            if local == 0 and phase.lr is not None:
-                plateau = Plateau(phase.lr, best_iter=i)
+            if local == 0 and (phase.lr is not None or phase.fresh_optimizer):
+                plateau = Plateau(plateau.lr if phase.lr is None else phase.lr, best_iter=i)  # a new loss: new best
             if local == 0:
                 opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
             k = local % phase.refresh

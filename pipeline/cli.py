@@ -1,4 +1,5 @@
-"""The ``ndae`` command line: train, sample, demo. Every expected failure is one line on stderr and exit code 2."""
+"""The ``ndae`` command line: train, sample, relight, demo. Every expected failure is one line on stderr and exit
+code 2."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import sys
 import time
 from pathlib import Path
 
-BUNDLED_EXEMPLAR = Path(__file__).parent / "data" / "rusting_steel.webp"
+BUNDLED = {"rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
+           "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp"}
+from renderer.geometry import NOVEL_LIGHTS
+
 DEMO_TRAIN_BUDGET_S = 11 * 60  # the demo's training stops here at the latest, so that the whole demo fits 15 min
 
 
@@ -35,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--size", type=_positive, help="training resolution (default: the preset's)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--features", choices=["auto", "vgg19", "random"], help="feature network (default: the preset's)")
+    t.add_argument("--brdf", choices=["anisotropic", "isotropic"], help="svBRDF model (default: anisotropic)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint, "
                    "with its saved config")
 
@@ -47,17 +52,31 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--warmup", action="store_true", help="also write the warm-up frames from t_I")
     s.add_argument("--fps", type=float, default=20.0)
 
-    d = sub.add_parser("demo", help="the whole pipeline on the bundled exemplar, sized for a CPU")
+    r = sub.add_parser("relight", help="render a trained svBRDF run's maps under novel flash positions")
+    r.add_argument("run")
+    r.add_argument("--out", required=True, help="one folder of numbered PNGs (and an MP4) per light")
+    r.add_argument("--light", nargs="+", default=list(NOVEL_LIGHTS), metavar="L",
+                   help="top, left, bottom-right, centre or X,Y in the z = 1 plane (default: top left bottom-right)")
+    r.add_argument("--rotating", action="store_true", help="also a video under a light circling the camera")
+    r.add_argument("--renderer", choices=["jax"], default="jax", help="the in-house renderer (renderer/)")
+    r.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
+    r.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
+    r.add_argument("--seed", type=int, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
+    r.add_argument("--fps", type=float, default=20.0)
+
+    d = sub.add_parser("demo", help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
+    d.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb",
+                   help="rgb: rusting steel texture; svbrdf: flash-lit patinating copper, relit")
     d.add_argument("--iters", type=_positive, help="override the quick preset's iteration count")
     d.add_argument("--size", type=_positive, help=argparse.SUPPRESS)
-    d.add_argument("--exemplar", default=str(BUNDLED_EXEMPLAR), help=argparse.SUPPRESS)
+    d.add_argument("--exemplar", help=argparse.SUPPRESS)
     return p
 
 
 def cmd_train(a) -> dict:
     from ode.checkpoint import check_kind
-    from ode.config import preset
+    from ode.config import preset, with_brdf
     from ode.train import train
 
     if a.resume and (Path(a.out) / "config.json").exists():
@@ -65,13 +84,14 @@ def cmd_train(a) -> dict:
     cfg = preset(a.kind, a.preset)
     changes = {"seed": a.seed}
     if a.size:
-        m = cfg.unet.multiple
-        if a.size % m:
-            raise ValueError(f"--size {a.size} must be a multiple of {m} for this network")
         changes["size"] = a.size
+        if cfg.kind == "svbrdf":  # keep the preset's crop : frame ratio
+            changes["crop"] = max(cfg.unet.multiple, round(a.size * cfg.crop / cfg.size / cfg.unet.multiple) * cfg.unet.multiple)
     if a.features:
         changes["features"] = a.features
     cfg = dataclasses.replace(cfg, **changes)
+    if a.brdf:
+        cfg = with_brdf(cfg, a.brdf)
     if a.iters:
         cfg = cfg.with_iters(a.iters)
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None)
@@ -80,91 +100,199 @@ def cmd_train(a) -> dict:
     return res
 
 
-def cmd_sample(a) -> dict:
-    from export.media import write_gif, write_mp4, write_png_sequence
-    from ode.checkpoint import write_json
-    from ode.sample import frame_times, load_run, sample_images
+def _sample_setup(a):
+    """The run, frame times and size shared by sample and relight (the same defaults, so they agree)."""
+    from ode.sample import frame_times, load_run
 
     loaded = load_run(a.run)
     cfg = loaded.config
     size = a.size or cfg.size
     n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
-    times = frame_times(cfg, n, warmup=a.warmup)
-    tic = time.perf_counter()
-    images, steps = sample_images(loaded, size, times, seed=a.seed)
-    seconds = time.perf_counter() - tic
+    return loaded, size, frame_times(cfg, n, warmup=getattr(a, "warmup", False))
+
+
+def _write_sequence(images, folder: Path, video: Path, fps: float) -> None:
+    from export.media import write_mp4, write_png_sequence
+
+    write_png_sequence(images, folder)
+    write_mp4(images, video, fps=fps, upscale=max(1, 256 // images.shape[1]))
+
+
+def cmd_sample(a) -> dict:
+    from export.media import write_gif
+    from ode.checkpoint import write_json
+    from ode.sample import sample_images
+
+    loaded, size, times = _sample_setup(a)
     out = Path(a.out)
-    write_png_sequence(images, out / "frames")
-    up = max(1, 256 // size)
-    write_mp4(images, out / "sample.mp4", fps=a.fps, upscale=up)
-    write_gif(images, out / "sample.gif", fps=a.fps, upscale=up)
-    info = {"run": str(Path(a.run).resolve()), "iteration": loaded.iteration, "size": size, "seed": a.seed,
-            "times": [round(float(t), 6) for t in times], "solver_steps": steps, "seconds": round(seconds, 3)}
+    tic = time.perf_counter()
+    info = {"run": str(Path(a.run).resolve()), "kind": loaded.config.kind, "iteration": loaded.iteration,
+            "size": size, "seed": a.seed, "times": [round(float(t), 6) for t in times]}
+    if loaded.config.kind == "svbrdf":
+        info.update(_sample_svbrdf(loaded, size, times, a, out))
+    else:
+        images, steps = sample_images(loaded, size, times, seed=a.seed)
+        _write_sequence(images, out / "frames", out / "sample.mp4", a.fps)
+        write_gif(images, out / "sample.gif", fps=a.fps, upscale=max(1, 256 // size))
+        info.update(solver_steps=steps, frames=str(out / "frames"), video=str(out / "sample.mp4"))
+    info["seconds"] = round(time.perf_counter() - tic, 3)
     write_json(out / "sample.json", info)
-    print(f"sampled {len(times)} frames at {size}x{size} in {seconds:.1f} s ({steps} solver steps) -> {out}/frames, "
-          f"{out}/sample.mp4, {out}/sample.gif")
+    where = "centre/, maps/" if loaded.config.kind == "svbrdf" else "frames/"
+    print(f"sampled {len(times)} frames at {size}x{size} in {info['seconds']:.1f} s ({info['solver_steps']} solver "
+          f"steps) -> {out}/ ({where} and videos)")
     return info
+
+
+def _sample_svbrdf(loaded, size, times, a, out: Path) -> dict:
+    """Maps and centre-flash renders: DIR/centre/, DIR/maps/ (sheets D, S, Ru, Rv, N) and their MP4s."""
+    from export.maps import SHEET_ORDER, map_sheets
+    from ode.sample import normals, render_frames, sample_maps
+
+    maps, steps = sample_maps(loaded, size, times, seed=a.seed)
+    centre = render_frames(loaded, maps, (0.0, 0.0))
+    _write_sequence(centre, out / "centre", out / "centre.mp4", a.fps)
+    sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
+    _write_sequence(sheets, out / "maps", out / "maps.mp4", a.fps)
+    return {"solver_steps": steps, "brdf": loaded.config.brdf, "light_intensity": _intensity(loaded),
+            "centre": str(out / "centre"), "maps": str(out / "maps"), "map_sheet_order": list(SHEET_ORDER)}
+
+
+def _intensity(loaded) -> float:
+    return round(float(loaded.variant.intensity(loaded.model)), 6)
+
+
+def cmd_relight(a) -> dict:
+    """Novel-flash renders of exactly the maps `ndae sample` produces for the same seed, size and frames."""
+    import numpy as np
+
+    from ode.checkpoint import write_json
+    from ode.sample import render_frames, require_svbrdf, sample_maps
+    from renderer.geometry import parse_light, rotating_lights
+
+    lights = [parse_light(spec) for spec in a.light]  # bad specs fail before any work
+    loaded, size, times = _sample_setup(a)
+    require_svbrdf(loaded, "relight")
+    out = Path(a.out)
+    tic = time.perf_counter()
+    maps, steps = sample_maps(loaded, size, times, seed=a.seed)
+    written = {}
+    for name, xy in lights:
+        _write_sequence(render_frames(loaded, maps, xy), out / name, out / f"{name}.mp4", a.fps)
+        written[name] = list(xy)
+    if a.rotating:
+        path = np.asarray(rotating_lights(len(times)))
+        _write_sequence(render_frames(loaded, maps, path), out / "rotating", out / "rotating.mp4", a.fps)
+        written["rotating"] = "circle of radius 0.8 tan(25deg), one turn over the frames"
+    info = {"run": str(Path(a.run).resolve()), "renderer": a.renderer, "size": size, "seed": a.seed,
+            "times": [round(float(t), 6) for t in times], "lights": written, "light_intensity": _intensity(loaded),
+            "solver_steps": steps, "seconds": round(time.perf_counter() - tic, 3)}
+    write_json(out / "relight.json", info)
+    print(f"relit {len(times)} frames at {size}x{size} under {', '.join(written)} in {info['seconds']:.1f} s -> {out}/")
+    return info
+
+
+def _demo_train(a, kind: str):
+    from ode.checkpoint import CONFIG
+    from ode.config import preset
+    from ode.train import train
+
+    exemplar = Path(a.exemplar) if a.exemplar else BUNDLED[kind]
+    run = Path(a.out) / "run"
+    cfg = preset(kind, "quick")
+    if a.size:
+        cfg = dataclasses.replace(cfg, size=a.size, crop=a.size // 2 if kind == "svbrdf" else 0)
+    if a.iters:
+        cfg = cfg.with_iters(a.iters)
+    print(f"ndae demo: training the quick {kind} preset ({cfg.iters} iterations at {cfg.size}x{cfg.size}) on "
+          f"{exemplar.name}")
+    res = train(exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=DEMO_TRAIN_BUDGET_S)
+    if res["iters_done"] < res["iters_total"]:
+        print(f"ndae demo: stopped training at {res['iters_done']}/{res['iters_total']} iterations after "
+              f"{DEMO_TRAIN_BUDGET_S // 60} min (this machine is slower than the preset assumes); "
+              f"`ndae demo` again resumes it")
+    return exemplar, run, cfg
+
+
+def _strip(top, bottom, picks):
+    import numpy as np
+
+    return np.concatenate([np.concatenate(list(top[picks]), axis=1), np.concatenate(list(bottom[picks]), axis=1)], axis=0)
+
+
+def _save_png(image, path: Path, scale: int) -> None:
+    from PIL import Image
+
+    from export.media import to_uint8
+
+    h, w = image.shape[:2]
+    Image.fromarray(to_uint8(image)).resize((w * scale, h * scale), Image.NEAREST).save(path)
 
 
 def cmd_demo(a) -> dict:
     import numpy as np
 
     from export.media import side_by_side, write_gif, write_mp4, write_png_sequence
-    from ode.checkpoint import CONFIG
-    from ode.config import preset
     from ode.exemplar import load_exemplar
     from ode.sample import frame_times, load_run, sample_images
-    from ode.train import train
 
     tic = time.perf_counter()
     out = Path(a.out)
-    run = out / "run"
-    cfg = preset("rgb", "quick")
-    if a.size:
-        cfg = dataclasses.replace(cfg, size=a.size)
-    if a.iters:
-        cfg = cfg.with_iters(a.iters)
-    print(f"ndae demo: training the quick RGB preset ({cfg.iters} iterations at {cfg.size}x{cfg.size}) on "
-          f"{Path(a.exemplar).name}")
-    res = train(a.exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=DEMO_TRAIN_BUDGET_S)
-    if res["iters_done"] < res["iters_total"]:
-        print(f"ndae demo: stopped training at {res['iters_done']}/{res['iters_total']} iterations after "
-              f"{DEMO_TRAIN_BUDGET_S // 60} min (this machine is slower than the preset assumes); "
-              f"`ndae demo` again resumes it")
+    exemplar, run, cfg = _demo_train(a, a.kind)
     loaded = load_run(run)
     n = len(loaded.meta["exemplar_times"])
     times = frame_times(cfg, n)
-    size = 2 * cfg.size
-    images, steps = sample_images(loaded, size, times, seed=1)
-    sample_dir = out / "sample"
-    write_png_sequence(images, sample_dir / "frames")
-    ex = load_exemplar(a.exemplar, size, n, cfg.t_start, cfg.t_end)
-    both = side_by_side(ex.frames[ex.index_at(times)], images)
-    up = max(1, 256 // size)
-    mp4 = write_mp4(both, out / "side_by_side.mp4", upscale=up)
-    gif = write_gif(both, out / "side_by_side.gif", upscale=up)
-    from PIL import Image
-
-    from export.media import to_uint8
-
-    tiled = np.tile(images[-1], (2, 2, 1))
-    Image.fromarray(to_uint8(tiled)).resize((2 * size * up, 2 * size * up), Image.NEAREST).save(out / "tiled_last_frame.png")
     picks = np.linspace(0, n - 1, 6).round().astype(int)
-    strip = np.concatenate([np.concatenate(list(ex.frames[ex.index_at(times[picks])]), axis=1),
-                            np.concatenate(list(images[picks]), axis=1)], axis=0)
-    Image.fromarray(to_uint8(strip)).resize((strip.shape[1] * 2, strip.shape[0] * 2), Image.NEAREST).save(out / "strip.png")
+    summary = {"kind": a.kind, "run": str(run), "train_iterations": loaded.iteration,
+               "features": loaded.meta["feature_net"]["features"]}
+    lines = [f"run folder (config, checkpoint, log, previews): {run}"]
+    if a.kind == "svbrdf":
+        size = cfg.size  # the exemplar's own size: the flash geometry (and so the highlight) is comparable
+        ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
+        info = cmd_sample(argparse.Namespace(run=str(run), out=str(out / "sample"), size=size, frames=n, seed=1, fps=20.0))
+        relit = cmd_relight(argparse.Namespace(run=str(run), out=str(out / "relit"), light=list(NOVEL_LIGHTS),
+                                               rotating=True, renderer="jax", size=size, frames=n, seed=1, fps=20.0))
+        from PIL import Image
+
+        read = lambda folder: np.stack([np.asarray(Image.open(folder / f"frame_{i:04d}.png"), np.float32) / 255 for i in range(n)])
+        centre = read(out / "sample" / "centre")
+        both = side_by_side(ex.frames[ex.index_at(times)], centre)
+        up = max(1, 256 // size)
+        mp4, gif = write_mp4(both, out / "side_by_side.mp4", upscale=up), write_gif(both, out / "side_by_side.gif", upscale=up)
+        rows = [ex.frames[ex.index_at(times[picks])], centre[picks]] + [read(out / "relit" / l)[picks] for l in NOVEL_LIGHTS]
+        _save_png(np.concatenate([np.concatenate(list(r), axis=1) for r in rows], axis=0), out / "strip.png", 2)
+        _save_png(read(out / "sample" / "maps")[picks[-1]], out / "maps_last_frame.png", 2)
+        summary.update(sample_size=size, solver_steps=info["solver_steps"], light_intensity=info["light_intensity"],
+                       side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), strip=str(out / "strip.png"),
+                       relit=str(out / "relit"), maps=str(out / "sample" / "maps"))
+        lines += [f"centre-flash renders and map sheets (D, S, Ru, Rv, N): {out / 'sample'}",
+                  f"novel flashes (top, left, bottom-right) and a rotating light: {out / 'relit'}",
+                  f"exemplar | centre render video: {mp4}  (and {gif.name})",
+                  f"rows: exemplar, centre render, top, left, bottom-right at six times: {out / 'strip.png'}",
+                  f"maps of the last frame: {out / 'maps_last_frame.png'}"]
+    else:
+        size = 2 * cfg.size
+        images, steps = sample_images(loaded, size, times, seed=1)
+        sample_dir = out / "sample"
+        write_png_sequence(images, sample_dir / "frames")
+        ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
+        both = side_by_side(ex.frames[ex.index_at(times)], images)
+        up = max(1, 256 // size)
+        mp4, gif = write_mp4(both, out / "side_by_side.mp4", upscale=up), write_gif(both, out / "side_by_side.gif", upscale=up)
+        _save_png(np.tile(images[-1], (2, 2, 1)), out / "tiled_last_frame.png", up)
+        _save_png(_strip(ex.frames[ex.index_at(times)], images, picks), out / "strip.png", 2)
+        summary.update(sample_size=size, solver_steps=steps, sample_frames=str(sample_dir / "frames"),
+                       side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), tiled=str(out / "tiled_last_frame.png"),
+                       strip=str(out / "strip.png"))
+        lines += [f"synthesised frames ({size}x{size}, twice the training size): {sample_dir / 'frames'}",
+                  f"exemplar | synthesis video: {mp4}  (and {gif.name})",
+                  f"2x2 tiling of the last frame (seamless): {out / 'tiled_last_frame.png'}",
+                  f"exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}"]
     wall = time.perf_counter() - tic
-    summary = {"wall_seconds": round(wall, 1), "run": str(run), "sample_frames": str(sample_dir / "frames"),
-               "side_by_side_mp4": str(mp4), "side_by_side_gif": str(gif), "tiled": str(out / "tiled_last_frame.png"),
-               "strip": str(out / "strip.png"), "train_iterations": loaded.iteration,
-               "sample_size": size, "solver_steps": steps, "features": loaded.meta["feature_net"]["features"]}
+    summary["wall_seconds"] = round(wall, 1)
     (out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"\nndae demo finished in {wall / 60:.1f} min. Results:")
-    print(f"  run folder (config, checkpoint, log, previews): {run}")
-    print(f"  synthesised frames ({size}x{size}, twice the training size): {sample_dir / 'frames'}")
-    print(f"  exemplar | synthesis video: {mp4}  (and {gif.name})")
-    print(f"  2x2 tiling of the last frame (seamless): {out / 'tiled_last_frame.png'}")
-    print(f"  exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}")
+    print(f"\nndae demo ({a.kind}) finished in {wall / 60:.1f} min. Results:")
+    for line in lines:
+        print(f"  {line}")
     return summary
 
 
@@ -177,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     from ode.train import NaNLossError
 
     try:
-        {"train": cmd_train, "sample": cmd_sample, "demo": cmd_demo}[args.command](args)
+        {"train": cmd_train, "sample": cmd_sample, "relight": cmd_relight, "demo": cmd_demo}[args.command](args)
     except (ExemplarError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError, FileNotFoundError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)
         return 2

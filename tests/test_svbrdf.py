@@ -1,0 +1,173 @@
+"""The svBRDF variant: projection, the init and local losses' geometry, training both phases, sample and relight."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from PIL import Image
+
+import renderer
+from ode.config import PhaseConfig, preset, with_brdf
+from ode.features import load_features
+from ode.projection import SVBRDFVariant, make_variant, map_channels
+from ode.unet import UNetConfig
+from pipeline.cli import main
+
+COPPER = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "copper_patinating.webp"
+
+
+def _latent(size, diffuse, specular, au, av, height=0.0, brdf="anisotropic", free=9):
+    """A spatially constant latent holding the given maps (values in [0, 1] stored as 2 v - 1)."""
+    v = list(diffuse) + list(specular) + ([au, av] if brdf == "anisotropic" else [au])
+    z = [2 * x - 1 for x in v] + [height] + [0.0] * free
+    return jnp.broadcast_to(jnp.asarray(z, jnp.float32), (size, size, len(z)))
+
+
+def _variant(full=16, crop=8, crops=3, brdf="anisotropic"):
+    return SVBRDFVariant(load_features("random", quiet=True), full=full, crop=crop, crops=crops, brdf=brdf)
+
+
+def test_projection_channel_layout_and_ranges():
+    v = _variant()
+    z = _latent(4, (0.1, 0.2, 0.3), (0.4, 0.5, 0.6), 0.7, 0.2, height=0.25)
+    m = v.maps(z)
+    np.testing.assert_allclose(m.diffuse[0, 0], [0.1, 0.2, 0.3], atol=1e-6)
+    np.testing.assert_allclose(m.specular[0, 0], [0.4, 0.5, 0.6], atol=1e-6)
+    np.testing.assert_allclose(m.roughness[0, 0], [0.7, 0.2], atol=1e-6)
+    assert float(m.height[0, 0]) == pytest.approx(0.25)
+    iso = _variant(brdf="isotropic")
+    zi = _latent(4, (0.1, 0.2, 0.3), (0.4, 0.5, 0.6), 0.35, None, height=-0.5, brdf="isotropic")
+    assert zi.shape[-1] == map_channels("isotropic") + 1 + 9 == 17
+    mi = iso.maps(zi)
+    np.testing.assert_allclose(mi.roughness[0, 0], [0.35, 0.35], atol=1e-6)
+    assert float(mi.height[0, 0]) == pytest.approx(-0.5)
+    # out of range: clipped for rendering, penalised through the raw values
+    wild = z.at[..., 0].set(3.0).at[..., 6].set(-3.0)
+    clipped = v.maps(wild)
+    assert float(clipped.diffuse[0, 0, 0]) == 1.0
+    assert float(clipped.roughness[0, 0, 0]) == pytest.approx(renderer.ALPHA_MIN)
+    assert float(v._penalty(wild)) > float(v._penalty(z)) + 1.0
+
+
+def test_init_loss_uses_each_pixels_true_directions():
+    """Constant maps whose full-frame render is the target: every shuffled pixel matches, loss 0. The same maps
+    against a target lit from elsewhere (or a different material) do not."""
+    v = _variant(full=16, crop=8, crops=4)
+    z = _latent(8, (0.5, 0.3, 0.2), (0.6, 0.5, 0.4), 0.25, 0.4)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    maps16 = v.maps(_latent(16, (0.5, 0.3, 0.2), (0.6, 0.5, 0.4), 0.25, 0.4))
+    target = renderer.render(maps16, renderer.frame_points(16), (0.0, 0.0), 1.0, flat=True)
+    assert float(v.loss("init", model, z, target, jax.random.PRNGKey(1))) < 1e-10
+    moved = renderer.render(maps16, renderer.frame_points(16), (0.4, 0.0), 1.0, flat=True)
+    assert float(v.loss("init", model, z, moved, jax.random.PRNGKey(1))) > 1e-4
+    assert float(v.loss("init", model, z.at[..., 8].set(0.5), target, jax.random.PRNGKey(1))) == pytest.approx(0.25, rel=1e-4)
+
+
+def test_local_loss_renders_crops_at_their_true_position():
+    v = _variant(full=16, crop=8, crops=4)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    args = ((0.5, 0.3, 0.2), (0.6, 0.5, 0.4), 0.15, 0.45)
+    target = renderer.render(v.maps(_latent(16, *args)), renderer.frame_points(16), (0.0, 0.0), 1.0)
+    z = _latent(8, *args)
+    assert float(v.loss("local", model, z, target, jax.random.PRNGKey(2))) < 1e-9
+    # rendering the crop as if it were the whole frame (wrong directions) is measurably off
+    whole = renderer.render(v.maps(z), renderer.frame_points(8), (0.0, 0.0), 1.0)
+    assert not np.allclose(np.asarray(whole), np.asarray(target[4:12, 4:12]), atol=1e-3)
+    other = renderer.render(v.maps(_latent(16, (0.2, 0.3, 0.5), *args[1:])), renderer.frame_points(16), (0.0, 0.0), 1.0)
+    assert float(v.loss("local", model, z, other, jax.random.PRNGKey(2))) > 1e-4
+    with pytest.raises(ValueError, match="no 'global' loss"):
+        v.loss("global", model, z, target, jax.random.PRNGKey(2))
+
+
+def test_config_checks_and_isotropic_preset():
+    cfg = preset("svbrdf", "paper")
+    assert (cfg.size, cfg.crop, cfg.crops, cfg.unet.channels, cfg.t_warmup, cfg.t_end) == (256, 128, 36, 18, -2.0, 10.0)
+    assert [(p.loss, p.iters, p.refresh, p.fresh_optimizer) for p in cfg.phases] == [("init", 20000, 2, False), ("local", 40000, 6, True)]
+    iso = with_brdf(cfg, "isotropic")
+    assert iso.unet.channels == 17 and iso.brdf == "isotropic"
+    assert make_variant(iso, None).brdf == "isotropic"
+    with pytest.raises(ValueError, match="crop size 300"):
+        dataclasses.replace(cfg, crop=300).check()
+    with pytest.raises(ValueError, match="svbrdf only"):
+        with_brdf(preset("rgb", "quick"), "isotropic")
+
+
+@pytest.fixture(scope="session")
+def svbrdf_run(tmp_path_factory):
+    from ode.train import train
+
+    root = tmp_path_factory.mktemp("svbrdf")
+    cfg = dataclasses.replace(
+        preset("svbrdf", "quick"), size=16, crop=8, crops=2, frames=10,
+        unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
+        phases=(PhaseConfig("init", 6, 2, lr=1e-2), PhaseConfig("local", 6, 3, fresh_optimizer=True, lr=2e-3)),
+        eval_every=6, checkpoint_every=6, features="random",
+    )
+    train(COPPER, root / "run", cfg, progress=False)
+    return root / "run"
+
+
+def test_training_runs_both_phases_and_learns_the_intensity(svbrdf_run):
+    from ode.sample import load_run
+
+    log = [json.loads(line) for line in open(svbrdf_run / "log.jsonl")]
+    assert [r["phase"] for r in log] == ["init"] * 6 + ["local"] * 6
+    assert log[0]["lr"] == pytest.approx(1e-2) and log[6]["lr"] == pytest.approx(2e-3)
+    assert [r["t0"] for r in log[:4]] == [-2.0, 0.0, -2.0, 0.0]  # R = 2 in the init phase
+    assert all(np.isfinite(r["loss"]) for r in log)
+    loaded = load_run(svbrdf_run)
+    assert loaded.config.kind == "svbrdf" and loaded.iteration == 12
+    assert abs(float(loaded.model.extra["log_intensity"])) > 1e-3  # trained with the network
+    assert len(list((svbrdf_run / "previews").glob("*.png"))) == 2
+
+
+def test_sample_writes_maps_and_centre_renders_and_relight_matches(svbrdf_run, tmp_path):
+    out = tmp_path / "s"
+    assert main(["sample", str(svbrdf_run), "--out", str(out), "--frames", "5", "--size", "16", "--seed", "3"]) == 0
+    centre = sorted((out / "centre").glob("frame_*.png"))
+    sheets = sorted((out / "maps").glob("frame_*.png"))
+    assert len(centre) == len(sheets) == 5
+    assert Image.open(centre[0]).size == (16, 16)
+    assert Image.open(sheets[0]).size == (5 * 16 + 4 * 2, 16)
+    info = json.loads((out / "sample.json").read_text())
+    assert info["kind"] == "svbrdf" and info["light_intensity"] > 0 and len(info["times"]) == 5
+    assert (out / "centre.mp4").stat().st_size > 0 and (out / "maps.mp4").stat().st_size > 0
+
+    rel = tmp_path / "r"
+    args = ["relight", str(svbrdf_run), "--out", str(rel), "--frames", "5", "--size", "16", "--seed", "3"]
+    assert main(args + ["--light", "centre", "top", "left", "bottom-right", "0.3,0.2", "--rotating"]) == 0
+    for name in ("centre", "top", "left", "bottom-right", "x+0.300_y+0.200", "rotating"):
+        assert len(list((rel / name).glob("frame_*.png"))) == 5, name
+    same = [np.asarray(Image.open(p)) for p in centre]
+    again = [np.asarray(Image.open(rel / "centre" / p.name)) for p in centre]
+    assert all(np.array_equal(a, b) for a, b in zip(same, again))  # the very maps `ndae sample` produced
+    top = np.asarray(Image.open(rel / "top" / centre[-1].name), np.float32)
+    assert np.abs(top - same[-1].astype(np.float32)).mean() > 0.5
+
+
+def test_sampled_maps_stay_in_range(svbrdf_run):
+    from ode.sample import load_run, normals, sample_maps
+
+    loaded = load_run(svbrdf_run)
+    maps, steps = sample_maps(loaded, 24 if loaded.config.unet.multiple <= 8 else 32, np.linspace(0, 10, 4), seed=0)
+    assert maps.diffuse.shape == (4, 24, 24, 3) and maps.roughness.shape == (4, 24, 24, 2)
+    for a in (maps.diffuse, maps.specular):
+        assert a.min() >= 0.0 and a.max() <= 1.0
+    assert maps.roughness.min() >= renderer.ALPHA_MIN and maps.roughness.max() <= 1.0
+    np.testing.assert_allclose(np.linalg.norm(normals(maps), axis=-1), 1.0, atol=1e-5)
+
+
+def test_relight_errors(trained_run, svbrdf_run, tmp_path, capsys):
+    run, _ = trained_run
+    assert main(["relight", str(run), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ndae: error:") and "svBRDF run" in err and "config.json" in err and "\n" not in err
+    assert main(["relight", str(svbrdf_run), "--out", str(tmp_path / "y"), "--light", "upward"]) == 2
+    assert "X,Y" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()
