@@ -14,7 +14,8 @@ BUNDLED = {"rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
            "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp"}
 from renderer.geometry import NOVEL_LIGHTS
 
-DEMO_TRAIN_BUDGET_S = 11 * 60  # the demo's training stops here at the latest, so that the whole demo fits 15 min
+# the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF)
+DEMO_TRAIN_BUDGET_S = {"rgb": 11 * 60, "svbrdf": 16 * 60}
 
 
 def _positive(v: str) -> int:
@@ -63,6 +64,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
     r.add_argument("--seed", type=int, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
     r.add_argument("--fps", type=float, default=20.0)
+
+    e = sub.add_parser("export", help="write a trained svBRDF run's maps as an EXR sequence + manifest")
+    e.add_argument("run")
+    e.add_argument("--out", required=True, help="folder: frame_NNNN.exr, manifest.json (and png/ with --png)")
+    e.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
+    e.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
+    e.add_argument("--seed", type=int, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
+    e.add_argument("--half", action="store_true", help="half-float channels instead of float32")
+    e.add_argument("--png", type=int, choices=[8, 16], help="also write 8- or 16-bit PNG map sets per frame")
 
     d = sub.add_parser("demo", help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
@@ -191,6 +201,63 @@ def cmd_relight(a) -> dict:
     return info
 
 
+def cmd_export(a) -> dict:
+    """One EXR per frame (named channels) and a manifest; any size and frame count."""
+    import numpy as np
+
+    import renderer
+    from export.exr import CHANNELS, frame_name, write_frame, write_manifest, write_png_maps
+    from ode import __version__
+    from ode.sample import normals, require_svbrdf, sample_maps
+
+    loaded, size, times = _sample_setup(a)
+    require_svbrdf(loaded, "export")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tic = time.perf_counter()
+    maps, steps = sample_maps(loaded, size, times, seed=a.seed)
+    ns = normals(maps)
+    frames = []
+    from tqdm import tqdm
+
+    for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True):
+        m = {"diffuse": maps.diffuse[i], "specular": maps.specular[i], "roughness": maps.roughness[i],
+             "height": maps.height[i], "normal": ns[i]}
+        write_frame(out / frame_name(i), m, half=a.half)
+        rec = {"file": frame_name(i), "time": round(float(times[i]), 6),
+               "height_range": [float(maps.height[i].min()), float(maps.height[i].max())]}
+        if a.png:
+            write_png_maps(out / "png", i, m, bits=a.png)
+        frames.append(rec)
+    for old in out.glob("frame_*.exr"):  # a longer earlier export in the same folder
+        if old.name not in {f["file"] for f in frames}:
+            old.unlink()
+    cfg = loaded.config
+    manifest = {
+        "ndae_version": __version__, "run": str(Path(a.run).resolve()), "iteration": loaded.iteration,
+        "seed": a.seed, "size": size, "t_start": cfg.t_start, "t_end": cfg.t_end, "frames": frames,
+        "channels": list(CHANNELS), "pixel_type": "half" if a.half else "float32",
+        "brdf": {"model": "lambert + cook-torrance", "distribution": "ggx", "anisotropy": cfg.brdf,
+                 "masking": "separable smith-ggx", "fresnel": "schlick, F0 = specular",
+                 "alpha": f"roughness used directly as GGX alpha, clamped to [{renderer.ALPHA_MIN}, 1]",
+                 "tangent": "texture +u (image right) orthogonalised against the normal; bitangent = n x t",
+                 "normal": "from height: central differences per pixel, edge padding, n = normalize(-dh/dx, -dh/dy, 1)"},
+        "light_intensity": float(loaded.variant.intensity(loaded.model)),
+        "camera": {"type": "pinhole", "fov_deg": renderer.geometry.FOV_DEG, "position": list(renderer.geometry.CAMERA),
+                   "look_at": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
+                   "plane": f"z = 0, x and y in [-{renderer.HALF_EXTENT:.6f}, {renderer.HALF_EXTENT:.6f}]"},
+        "flash": {"type": "point", "z": renderer.geometry.LIGHT_Z, "capture_position": [0.0, 0.0],
+                  "falloff": "inverse square", "tonemap": "clip(x, 1e-6, 1) ** (1 / 2.2)"},
+        "colour_space": "linear Rec.709 / sRGB primaries; albedos are BRDF parameters (no gamma)",
+        "orientation": "row 0 is the top of the image (+y, texture +v)",
+        "png_maps": f"{a.png}-bit in png/" if a.png else None,
+    }
+    write_manifest(out, manifest)
+    seconds = time.perf_counter() - tic
+    print(f"exported {len(times)} frames at {size}x{size} ({manifest['pixel_type']}) in {seconds:.1f} s -> {out}/")
+    return {"out": str(out), "frames": len(times), "seconds": round(seconds, 3), "solver_steps": steps}
+
+
 def _demo_train(a, kind: str):
     from ode.checkpoint import CONFIG
     from ode.config import preset
@@ -205,10 +272,11 @@ def _demo_train(a, kind: str):
         cfg = cfg.with_iters(a.iters)
     print(f"ndae demo: training the quick {kind} preset ({cfg.iters} iterations at {cfg.size}x{cfg.size}) on "
           f"{exemplar.name}")
-    res = train(exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=DEMO_TRAIN_BUDGET_S)
+    budget = DEMO_TRAIN_BUDGET_S[kind]
+    res = train(exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=budget)
     if res["iters_done"] < res["iters_total"]:
         print(f"ndae demo: stopped training at {res['iters_done']}/{res['iters_total']} iterations after "
-              f"{DEMO_TRAIN_BUDGET_S // 60} min (this machine is slower than the preset assumes); "
+              f"{budget // 60} min (this machine is slower than the preset assumes); "
               f"`ndae demo` again resumes it")
     return exemplar, run, cfg
 
@@ -303,10 +371,12 @@ def main(argv: list[str] | None = None) -> int:
     from ode.features import WeightsError
     from ode.solve import StiffODEError
     from ode.train import NaNLossError
+    from export.exr import ExportError
 
     try:
-        {"train": cmd_train, "sample": cmd_sample, "relight": cmd_relight, "demo": cmd_demo}[args.command](args)
-    except (ExemplarError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError, FileNotFoundError) as e:
+        {"train": cmd_train, "sample": cmd_sample, "relight": cmd_relight, "export": cmd_export,
+         "demo": cmd_demo}[args.command](args)
+    except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError, FileNotFoundError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

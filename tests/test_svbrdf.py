@@ -171,3 +171,16 @@ def test_relight_errors(trained_run, svbrdf_run, tmp_path, capsys):
     assert main(["relight", str(svbrdf_run), "--out", str(tmp_path / "y"), "--light", "upward"]) == 2
     assert "X,Y" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
+
+
+def test_svbrdf_demo_small(tmp_path):
+    out = tmp_path / "demo"
+    assert main(["demo", "--kind", "svbrdf", "--out", str(out), "--iters", "4", "--size", "16"]) == 0
+    summary = json.loads((out / "demo.json").read_text())
+    assert summary["kind"] == "svbrdf" and summary["train_iterations"] == 4 and summary["light_intensity"] > 0
+    assert len(list((out / "sample" / "centre").glob("*.png"))) == 100
+    for light in ("top", "left", "bottom-right", "rotating"):
+        assert len(list((out / "relit" / light).glob("*.png"))) == 100
+    strip = Image.open(out / "strip.png")
+    assert strip.size == (2 * 6 * 16, 2 * 5 * 16)  # rows: exemplar, centre, top, left, bottom-right
+    assert (out / "side_by_side.mp4").stat().st_size > 0 and (out / "maps_last_frame.png").exists()

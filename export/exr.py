@@ -1,0 +1,137 @@
+"""svBRDF EXR sequences: one multi-channel EXR per frame plus a JSON manifest, written and read with OpenEXR.
+
+Channels (float32, or half with ``half=True``): ``diffuse.R/G/B``, ``specular.R/G/B`` (linear albedo, [0, 1]),
+``roughness.u/v`` (GGX alpha along texture +u / +v, [1e-3, 1]), ``height.Y`` (raw, in pixel units: the normal is
+n = normalize(-dh/dx, -dh/dy, 1) with per-pixel central differences), ``normal.X/Y/Z`` (unit, tangent space:
++X = texture +u = image right, +Y = image up, +Z = out of the surface). Row 0 is the top of the image (+v).
+
+Every failure is an :class:`ExportError` whose message is one line naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from jaxtyping import Float
+
+FORMAT = "ndae-svbrdf-exr"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+LAYERS: dict[str, tuple[str, ...]] = {
+    "diffuse": ("R", "G", "B"), "specular": ("R", "G", "B"), "roughness": ("u", "v"), "height": ("Y",),
+    "normal": ("X", "Y", "Z"),
+}
+CHANNELS = tuple(f"{layer}.{c}" for layer, cs in LAYERS.items() for c in cs)
+
+
+class ExportError(ValueError):
+    """A bad export folder or file; the message is one line that names it."""
+
+
+def frame_name(i: int) -> str:
+    return f"frame_{i:04d}.exr"
+
+
+def write_frame(path: str | Path, maps: dict[str, np.ndarray], half: bool = False) -> Path:
+    """Write one frame's maps (``LAYERS`` keys; (S, S, k) or (S, S) arrays) as a ZIP-compressed scanline EXR."""
+    import OpenEXR
+
+    dtype = np.float16 if half else np.float32
+    channels = {}
+    for layer, names in LAYERS.items():
+        a = np.asarray(maps[layer], np.float32)
+        a = a[..., None] if a.ndim == 2 else a
+        if a.shape[-1] != len(names):
+            raise ValueError(f"{layer}: expected {len(names)} channels, got shape {a.shape}")
+        for k, c in enumerate(names):
+            channels[f"{layer}.{c}"] = np.ascontiguousarray(a[..., k].astype(dtype))
+    path = Path(path)
+    tmp = path.with_suffix(".exr.tmp")
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, channels) as f:
+        f.write(str(tmp))
+    tmp.replace(path)  # a reader never sees half a file
+    return path
+
+
+def read_frame(path: str | Path) -> dict[str, Float[np.ndarray, "s s k"]]:
+    """One frame's maps as float32 arrays: diffuse/specular/normal (S, S, 3), roughness (S, S, 2), height (S, S)."""
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise ExportError(f"{path}: missing EXR frame")
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as f:
+            found = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
+    except Exception as e:  # OpenEXR raises bare exceptions for truncated or corrupt files
+        raise ExportError(f"{path}: unreadable or truncated EXR ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+    missing = [c for c in CHANNELS if c not in found]
+    if missing:
+        raise ExportError(f"{path}: not an ndae svBRDF frame (missing channels {', '.join(missing[:4])})")
+    out = {}
+    for layer, names in LAYERS.items():
+        a = np.stack([found[f"{layer}.{c}"].astype(np.float32) for c in names], axis=-1)
+        out[layer] = a[..., 0] if layer == "height" else a
+    return out
+
+
+def write_manifest(folder: Path, manifest: dict[str, Any]) -> Path:
+    path = Path(folder) / MANIFEST
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **manifest}, indent=2) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def read_manifest(folder: str | Path) -> dict[str, Any]:
+    """The manifest of an export folder, checked: format, version, and that every listed frame file exists."""
+    folder = Path(folder)
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise ExportError(f"{path}: missing; not an ndae export folder (make one with `ndae export RUN --out DIR`)")
+    try:
+        m = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ExportError(f"{path}: unreadable manifest ({e})") from None
+    if not isinstance(m, dict) or m.get("format") != FORMAT:
+        raise ExportError(f"{path}: not an ndae svBRDF export manifest (format {m.get('format') if isinstance(m, dict) else None!r})")
+    version = m.get("format_version")
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise ExportError(f"{path}: format version {version} is newer than this ndae reads ({FORMAT_VERSION}); upgrade ndae")
+    for fr in m.get("frames", []):
+        if not (folder / fr["file"]).is_file():
+            raise ExportError(f"{folder / fr['file']}: missing EXR frame listed in {MANIFEST}")
+    return m
+
+
+def write_png_maps(folder: Path, index: int, maps: dict[str, np.ndarray], bits: int = 8) -> list[Path]:
+    """PNG map set of one frame for tools that want those: ``{layer}_NNNN.png`` in ``folder``. Colours are the
+    linear values quantised (no gamma: they are BRDF parameters), the normal is stored as n * 0.5 + 0.5,
+    the height min-max normalised over the frame (its range is written in the manifest)."""
+    from PIL import Image
+
+    folder.mkdir(parents=True, exist_ok=True)
+    top = 255 if bits == 8 else 65535
+    h = maps["height"]
+    layers = {
+        "diffuse": maps["diffuse"], "specular": maps["specular"], "roughness_u": maps["roughness"][..., 0],
+        "roughness_v": maps["roughness"][..., 1], "normal": maps["normal"] * 0.5 + 0.5,
+        "height": (h - h.min()) / max(float(h.max() - h.min()), 1e-12),
+    }
+    paths = []
+    for name, a in layers.items():
+        q = np.round(np.clip(a, 0.0, 1.0) * top)
+        p = folder / f"{name}_{index:04d}.png"
+        if bits == 8:
+            Image.fromarray(q.astype(np.uint8)).save(p)
+        elif q.ndim == 2:
+            Image.fromarray(q.astype(np.uint16)).save(p)
+        else:  # Pillow cannot write 16-bit RGB; imageio's PNG writer can
+            import imageio.v3 as iio
+
+            iio.imwrite(p, q.astype(np.uint16))
+        paths.append(p)
+    return paths

@@ -1,0 +1,154 @@
+"""The ``ndae`` Mitsuba 3 BSDF: exactly renderer/'s BRDF, evaluated from bitmap textures (the exported maps).
+
+Lambert(diffuse) + Cook-Torrance with anisotropic GGX D, separable Smith-GGX G and Schlick Fresnel (F0 = specular),
+roughness used directly as alpha (clamped to [ALPHA_MIN, 1]). The normal texture is in tangent space (+X = texture
++u, +Z = surface normal); the shading frame is built as renderer.normals.shading_frame builds it: tangent = the
+surface's +u direction orthogonalised against the mapped normal, bitangent = n x tangent.
+
+Importance sampling: with probability p_spec a GGX visible-normal sample reflected about the microfacet normal,
+otherwise a cosine-weighted direction, both in the mapped frame; ``pdf`` is that mixture's density, so the plugin
+works under path tracing with any emitter, not only with point lights. p_spec = mean(F0) / (mean(F0) + mean(diffuse)),
+clamped to [0.1, 0.9].
+
+Parameters (textures or constants): ``diffuse``, ``specular`` (RGB), ``alpha_u``, ``alpha_v`` (float), ``normal``
+(RGB, unbounded, tangent space; default (0, 0, 1)). A Python plugin is defined per Mitsuba variant:
+call :func:`register` after ``mi.set_variant``.
+"""
+
+from __future__ import annotations
+
+import math
+
+ALPHA_MIN = 1e-3  # = renderer.ALPHA_MIN (scenes/ does not import the learning code; a test checks they agree)
+P_SPEC_RANGE = (0.1, 0.9)
+_REGISTERED: set[str] = set()
+
+
+def register(variant: str | None = None) -> str:
+    """Register the ``ndae`` BSDF for the current (or given) variant; returns the variant name."""
+    import mitsuba as mi
+
+    if variant is not None:
+        mi.set_variant(variant)
+    variant = mi.variant()
+    if variant not in _REGISTERED:
+        mi.register_bsdf("ndae", lambda props: _make_class()(props))
+        _REGISTERED.add(variant)
+    return variant
+
+
+def _make_class():
+    import drjit as dr
+    import mitsuba as mi
+
+    class NdaeBSDF(mi.BSDF):
+        def __init__(self, props):
+            mi.BSDF.__init__(self, props)
+            self.diffuse = props.get_texture("diffuse", 0.5)
+            self.specular = props.get_texture("specular", 0.04)
+            self.alpha_u = props.get_texture("alpha_u", 0.3)
+            self.alpha_v = props.get_texture("alpha_v", 0.3)
+            self.normal = props.get_unbounded_texture("normal") if "normal" in props else None
+            flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+                     | mi.BSDFFlags.Anisotropic | mi.BSDFFlags.SpatiallyVarying)
+            self.m_components = [mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide,
+                                 mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.Anisotropic]
+            self.m_flags = flags
+
+        # -- the mapped shading frame (in the surface's local coordinates)
+        def _frame(self, si, active):
+            if self.normal is None:
+                return mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 0, 1))
+            c = self.normal.eval(si, active)
+            n = dr.normalize(mi.Vector3f(c[0], c[1], c[2]))
+            t = dr.normalize(mi.Vector3f(1, 0, 0) - n * n.x)
+            return mi.Frame3f(t, dr.cross(n, t), n)
+
+        def _params(self, si, active):
+            kd = self.diffuse.eval(si, active)
+            ks = self.specular.eval(si, active)
+            au = dr.clip(self.alpha_u.eval_1(si, active), ALPHA_MIN, 1.0)
+            av = dr.clip(self.alpha_v.eval_1(si, active), ALPHA_MIN, 1.0)
+            return kd, ks, au, av
+
+        @staticmethod
+        def _p_spec(kd, ks):
+            ms, md = dr.mean(ks), dr.mean(kd)
+            return dr.clip(ms / dr.maximum(ms + md, 1e-8), *P_SPEC_RANGE)
+
+        @staticmethod
+        def _brdf(wi, wo, kd, ks, au, av):
+            """renderer.brdf.cook_torrance, term by term (directions in the mapped frame)."""
+            h = dr.normalize(wi + wo)
+            x, y, z = h.x / au, h.y / av, h.z
+            d = dr.select(z > 0, 1.0 / (math.pi * au * av * dr.square(x * x + y * y + z * z)), 0.0)
+
+            def g1(v):
+                a2t2 = (dr.square(au * v.x) + dr.square(av * v.y)) / dr.maximum(dr.square(v.z), 1e-12)
+                return 2.0 / (1.0 + dr.sqrt(1.0 + a2t2))
+
+            f = ks + (1.0 - ks) * dr.power(1.0 - dr.clip(dr.dot(wi, h), 0.0, 1.0), 5.0)
+            spec = f * (d * g1(wi) * g1(wo) / (4.0 * dr.maximum(wi.z, 1e-6) * dr.maximum(wo.z, 1e-6)))
+            return kd / math.pi + spec
+
+        def _valid(self, si, wo_local, wi_m, wo_m):
+            return (mi.Frame3f.cos_theta(si.wi) > 0) & (mi.Frame3f.cos_theta(wo_local) > 0) & (wi_m.z > 0) & (wo_m.z > 0)
+
+        def _pdf(self, wi_m, wo_m, kd, ks, au, av):
+            p_spec = self._p_spec(kd, ks)
+            h = dr.normalize(wi_m + wo_m)
+            distr = mi.MicrofacetDistribution(mi.MicrofacetType.GGX, au, av, True)
+            spec = distr.pdf(wi_m, h) / dr.maximum(4.0 * dr.dot(wo_m, h), 1e-12)
+            spec = dr.select(dr.dot(wo_m, h) > 0, spec, 0.0)
+            return (1.0 - p_spec) * dr.maximum(wo_m.z, 0.0) / math.pi + p_spec * spec
+
+        def eval(self, ctx, si, wo, active=True):
+            frame = self._frame(si, active)
+            wi_m, wo_m = frame.to_local(si.wi), frame.to_local(wo)
+            kd, ks, au, av = self._params(si, active)
+            value = self._brdf(wo_m, wi_m, kd, ks, au, av) * dr.maximum(wo_m.z, 0.0)  # wo = towards the light
+            return dr.select(active & self._valid(si, wo, wi_m, wo_m), value, 0.0)
+
+        def pdf(self, ctx, si, wo, active=True):
+            frame = self._frame(si, active)
+            wi_m, wo_m = frame.to_local(si.wi), frame.to_local(wo)
+            kd, ks, au, av = self._params(si, active)
+            return dr.select(active & self._valid(si, wo, wi_m, wo_m), self._pdf(wi_m, wo_m, kd, ks, au, av), 0.0)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            frame = self._frame(si, active)
+            wi_m = frame.to_local(si.wi)
+            kd, ks, au, av = self._params(si, active)
+            p_spec = self._p_spec(kd, ks)
+            distr = mi.MicrofacetDistribution(mi.MicrofacetType.GGX, au, av, True)
+            m, _ = distr.sample(wi_m, sample2)
+            wo_spec = 2.0 * dr.dot(wi_m, m) * m - wi_m
+            wo_diff = mi.warp.square_to_cosine_hemisphere(sample2)
+            choose_spec = sample1 < p_spec
+            wo_m = dr.select(choose_spec, wo_spec, wo_diff)
+            wo = frame.to_world(wo_m)
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = wo
+            bs.pdf = self._pdf(wi_m, wo_m, kd, ks, au, av)
+            bs.eta = 1.0
+            bs.sampled_type = mi.UInt32(dr.select(choose_spec, +mi.BSDFFlags.GlossyReflection, +mi.BSDFFlags.DiffuseReflection))
+            bs.sampled_component = dr.select(choose_spec, mi.UInt32(1), mi.UInt32(0))
+            ok = active & self._valid(si, wo, wi_m, wo_m) & (bs.pdf > 0)
+            value = self._brdf(wo_m, wi_m, kd, ks, au, av) * dr.maximum(wo_m.z, 0.0)
+            weight = dr.select(ok, value / dr.maximum(bs.pdf, 1e-20), 0.0)
+            bs.pdf = dr.select(ok, bs.pdf, 0.0)
+            return bs, weight
+
+        def traverse(self, callback):
+            callback.put("diffuse", self.diffuse, mi.ParamFlags.Differentiable)
+            callback.put("specular", self.specular, mi.ParamFlags.Differentiable)
+            callback.put("alpha_u", self.alpha_u, mi.ParamFlags.Differentiable)
+            callback.put("alpha_v", self.alpha_v, mi.ParamFlags.Differentiable)
+
+        def to_string(self):
+            return "NdaeBSDF[lambert + anisotropic GGX Cook-Torrance, Schlick F0 = specular]"
+
+    return NdaeBSDF

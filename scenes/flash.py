@@ -1,0 +1,86 @@
+"""The flat flash-lit sample in Mitsuba 3: the capture set-up of renderer/geometry.py as a scene.
+
+A 50-degree pinhole at (0, 0, 1) looking at the plane z = 0, which it sees over [-tan 25deg, tan 25deg]^2 (a
+``rectangle`` scaled to that extent, texture +u = world +x, +v = world +y), a point light at (x, y, 1) with the
+learned intensity, the ``ndae`` BSDF with the maps as bitmap textures, and the ``direct`` integrator. Mitsuba's
+bitmap row 0 is texture v = 0 (the bottom), ndae's row 0 is the top, so maps are flipped vertically on the way in.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+FOV_DEG = 50.0
+HALF_EXTENT = math.tan(math.radians(FOV_DEG / 2))
+
+
+def texture(array: np.ndarray, filter_type: str = "nearest") -> dict:
+    """A raw (linear, no sRGB decoding) repeating bitmap texture of an (S, S) or (S, S, 3) ndae map."""
+    import mitsuba as mi
+
+    a = np.ascontiguousarray(np.flipud(np.asarray(array, np.float32)))
+    return {"type": "bitmap", "bitmap": mi.Bitmap(a), "raw": True, "filter_type": filter_type, "wrap_mode": "repeat"}
+
+
+def ndae_bsdf(maps: dict[str, np.ndarray], filter_type: str = "nearest", uv_scale: float = 1.0) -> dict:
+    """The ``ndae`` BSDF dict for one frame's maps (export/exr.py's layers: diffuse, specular, roughness, normal)."""
+    import mitsuba as mi
+
+    tex = {
+        "diffuse": texture(maps["diffuse"], filter_type), "specular": texture(maps["specular"], filter_type),
+        "alpha_u": texture(maps["roughness"][..., 0], filter_type), "alpha_v": texture(maps["roughness"][..., 1], filter_type),
+        "normal": texture(maps["normal"], filter_type),
+    }
+    if uv_scale != 1.0:
+        for t in tex.values():
+            t["to_uv"] = mi.ScalarTransform4f().scale([uv_scale, uv_scale, 1.0])
+    return {"type": "ndae", **tex}
+
+
+def camera(res: int, spp: int) -> dict:
+    """The capture camera. ``spp=0`` takes one sample exactly at each pixel centre (a stratified sampler without
+    jitter), which is what renderer/ evaluates: a deterministic render for exact comparisons."""
+    import mitsuba as mi
+
+    sampler = {"type": "stratified", "sample_count": 1, "jitter": False} if spp == 0 else {"type": "independent", "sample_count": spp}
+    return {
+        "type": "perspective", "fov": FOV_DEG, "fov_axis": "x",
+        "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 1], target=[0, 0, 0], up=[0, 1, 0]),
+        "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+        "sampler": sampler,
+    }
+
+
+def flash_scene(maps: dict[str, np.ndarray], light: tuple[float, float], intensity: float, res: int | None = None,
+                spp: int = 16) -> dict:
+    """The flat sample under a flash at (x, y, 1); ``res`` defaults to the map size (one texel per pixel)."""
+    import mitsuba as mi
+
+    res = res or maps["diffuse"].shape[0]
+    return {
+        "type": "scene",
+        "integrator": {"type": "direct"},
+        "sensor": camera(res, spp),
+        "sample": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([HALF_EXTENT, HALF_EXTENT, 1.0]),
+                   "bsdf": ndae_bsdf(maps)},
+        "flash": {"type": "point", "position": [float(light[0]), float(light[1]), 1.0],
+                  "intensity": {"type": "uniform", "value": float(intensity)}},
+    }
+
+
+def render_flash(maps, light, intensity, res=None, spp=16, seed=0) -> np.ndarray:
+    """Linear RGB (res, res, 3) of the flat sample, rendered by Mitsuba in the current variant."""
+    import mitsuba as mi
+
+    from .bsdf import register
+
+    register()
+    scene = mi.load_dict(flash_scene(maps, light, intensity, res, spp))
+    return np.asarray(mi.render(scene, seed=seed), np.float32)[..., :3]
+
+
+def tonemap(x: np.ndarray) -> np.ndarray:
+    """renderer.flash.tonemap, in numpy."""
+    return np.power(np.clip(x, 1e-6, 1.0), 1.0 / 2.2)
