@@ -127,11 +127,12 @@ def write_png_maps(folder: Path, index: int, maps: dict[str, np.ndarray], bits: 
         p = folder / f"{name}_{index:04d}.png"
         if bits == 8:
             Image.fromarray(q.astype(np.uint8)).save(p)
-        elif q.ndim == 2:
-            Image.fromarray(q.astype(np.uint16)).save(p)
-        else:  # Pillow cannot write 16-bit RGB; imageio's PNG writer can
-            import imageio.v3 as iio
+        else:  # Pillow cannot write 16-bit RGB PNGs; pypng can (and grey ones alike)
+            import png
 
-            iio.imwrite(p, q.astype(np.uint16))
+            q = q.astype(np.uint16)
+            rows = q.reshape(q.shape[0], -1)
+            with open(p, "wb") as fh:
+                png.Writer(q.shape[1], q.shape[0], bitdepth=16, greyscale=q.ndim == 2).write(fh, rows.tolist())
         paths.append(p)
     return paths

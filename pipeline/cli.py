@@ -14,6 +14,8 @@ BUNDLED = {"rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
            "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp"}
 from renderer.geometry import NOVEL_LIGHTS
 
+from .commands import intensity, sample_setup, write_sequence
+
 # the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF)
 DEMO_TRAIN_BUDGET_S = {"rgb": 11 * 60, "svbrdf": 16 * 60}
 
@@ -59,7 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--light", nargs="+", default=list(NOVEL_LIGHTS), metavar="L",
                    help="top, left, bottom-right, centre or X,Y in the z = 1 plane (default: top left bottom-right)")
     r.add_argument("--rotating", action="store_true", help="also a video under a light circling the camera")
-    r.add_argument("--renderer", choices=["jax"], default="jax", help="the in-house renderer (renderer/)")
+    r.add_argument("--renderer", choices=["jax", "mitsuba"], default="jax",
+                   help="jax: the in-house renderer; mitsuba: the ndae BSDF plugin from exported EXR maps")
+    r.add_argument("--variant", choices=["scalar_rgb", "llvm_ad_rgb"],
+                   help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)")
+    r.add_argument("--spp", type=_positive, default=16, help="Mitsuba samples per pixel")
     r.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
     r.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
     r.add_argument("--seed", type=int, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
@@ -73,6 +79,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
     e.add_argument("--half", action="store_true", help="half-float channels instead of float32")
     e.add_argument("--png", type=int, choices=[8, 16], help="also write 8- or 16-bit PNG map sets per frame")
+
+    g = sub.add_parser("render", help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene")
+    g.add_argument("source", metavar="RUN_OR_EXPORT", help="an svBRDF run folder or an `ndae export` folder")
+    g.add_argument("--scene", choices=["flash", "teaser"], default="teaser")
+    g.add_argument("--out", required=True, help="FILE.mp4 (FILE.gif, FILE_triptych.png and FILE.json next to it)")
+    g.add_argument("--variant", choices=["scalar_rgb", "llvm_ad_rgb"],
+                   help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)")
+    g.add_argument("--spp", type=_positive, help="samples per pixel (default: 32 teaser / 16 flash; 4 in scalar_rgb)")
+    g.add_argument("--frames", type=_positive, help="time steps to render (default: every exported frame)")
+    g.add_argument("--res", help="WxH (default: 384x216 teaser, 160x90 in scalar_rgb; flash: the map size)")
+    g.add_argument("--light", default="centre", help="flash scene: the light, as for relight (default: centre)")
+    g.add_argument("--size", type=_positive, help="from a run: map size to export (default: the exemplar size)")
+    g.add_argument("--seed", type=int, default=0, help="from a run: the sampling seed")
+    g.add_argument("--fps", type=float, default=20.0)
 
     d = sub.add_parser("demo", help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
@@ -110,30 +130,12 @@ def cmd_train(a) -> dict:
     return res
 
 
-def _sample_setup(a):
-    """The run, frame times and size shared by sample and relight (the same defaults, so they agree)."""
-    from ode.sample import frame_times, load_run
-
-    loaded = load_run(a.run)
-    cfg = loaded.config
-    size = a.size or cfg.size
-    n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
-    return loaded, size, frame_times(cfg, n, warmup=getattr(a, "warmup", False))
-
-
-def _write_sequence(images, folder: Path, video: Path, fps: float) -> None:
-    from export.media import write_mp4, write_png_sequence
-
-    write_png_sequence(images, folder)
-    write_mp4(images, video, fps=fps, upscale=max(1, 256 // images.shape[1]))
-
-
 def cmd_sample(a) -> dict:
     from export.media import write_gif
     from ode.checkpoint import write_json
     from ode.sample import sample_images
 
-    loaded, size, times = _sample_setup(a)
+    loaded, size, times = sample_setup(a)
     out = Path(a.out)
     tic = time.perf_counter()
     info = {"run": str(Path(a.run).resolve()), "kind": loaded.config.kind, "iteration": loaded.iteration,
@@ -142,7 +144,7 @@ def cmd_sample(a) -> dict:
         info.update(_sample_svbrdf(loaded, size, times, a, out))
     else:
         images, steps = sample_images(loaded, size, times, seed=a.seed)
-        _write_sequence(images, out / "frames", out / "sample.mp4", a.fps)
+        write_sequence(images, out / "frames", out / "sample.mp4", a.fps)
         write_gif(images, out / "sample.gif", fps=a.fps, upscale=max(1, 256 // size))
         info.update(solver_steps=steps, frames=str(out / "frames"), video=str(out / "sample.mp4"))
     info["seconds"] = round(time.perf_counter() - tic, 3)
@@ -160,102 +162,11 @@ def _sample_svbrdf(loaded, size, times, a, out: Path) -> dict:
 
     maps, steps = sample_maps(loaded, size, times, seed=a.seed)
     centre = render_frames(loaded, maps, (0.0, 0.0))
-    _write_sequence(centre, out / "centre", out / "centre.mp4", a.fps)
+    write_sequence(centre, out / "centre", out / "centre.mp4", a.fps)
     sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
-    _write_sequence(sheets, out / "maps", out / "maps.mp4", a.fps)
-    return {"solver_steps": steps, "brdf": loaded.config.brdf, "light_intensity": _intensity(loaded),
+    write_sequence(sheets, out / "maps", out / "maps.mp4", a.fps)
+    return {"solver_steps": steps, "brdf": loaded.config.brdf, "light_intensity": intensity(loaded),
             "centre": str(out / "centre"), "maps": str(out / "maps"), "map_sheet_order": list(SHEET_ORDER)}
-
-
-def _intensity(loaded) -> float:
-    return round(float(loaded.variant.intensity(loaded.model)), 6)
-
-
-def cmd_relight(a) -> dict:
-    """Novel-flash renders of exactly the maps `ndae sample` produces for the same seed, size and frames."""
-    import numpy as np
-
-    from ode.checkpoint import write_json
-    from ode.sample import render_frames, require_svbrdf, sample_maps
-    from renderer.geometry import parse_light, rotating_lights
-
-    lights = [parse_light(spec) for spec in a.light]  # bad specs fail before any work
-    loaded, size, times = _sample_setup(a)
-    require_svbrdf(loaded, "relight")
-    out = Path(a.out)
-    tic = time.perf_counter()
-    maps, steps = sample_maps(loaded, size, times, seed=a.seed)
-    written = {}
-    for name, xy in lights:
-        _write_sequence(render_frames(loaded, maps, xy), out / name, out / f"{name}.mp4", a.fps)
-        written[name] = list(xy)
-    if a.rotating:
-        path = np.asarray(rotating_lights(len(times)))
-        _write_sequence(render_frames(loaded, maps, path), out / "rotating", out / "rotating.mp4", a.fps)
-        written["rotating"] = "circle of radius 0.8 tan(25deg), one turn over the frames"
-    info = {"run": str(Path(a.run).resolve()), "renderer": a.renderer, "size": size, "seed": a.seed,
-            "times": [round(float(t), 6) for t in times], "lights": written, "light_intensity": _intensity(loaded),
-            "solver_steps": steps, "seconds": round(time.perf_counter() - tic, 3)}
-    write_json(out / "relight.json", info)
-    print(f"relit {len(times)} frames at {size}x{size} under {', '.join(written)} in {info['seconds']:.1f} s -> {out}/")
-    return info
-
-
-def cmd_export(a) -> dict:
-    """One EXR per frame (named channels) and a manifest; any size and frame count."""
-    import numpy as np
-
-    import renderer
-    from export.exr import CHANNELS, frame_name, write_frame, write_manifest, write_png_maps
-    from ode import __version__
-    from ode.sample import normals, require_svbrdf, sample_maps
-
-    loaded, size, times = _sample_setup(a)
-    require_svbrdf(loaded, "export")
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    tic = time.perf_counter()
-    maps, steps = sample_maps(loaded, size, times, seed=a.seed)
-    ns = normals(maps)
-    frames = []
-    from tqdm import tqdm
-
-    for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True):
-        m = {"diffuse": maps.diffuse[i], "specular": maps.specular[i], "roughness": maps.roughness[i],
-             "height": maps.height[i], "normal": ns[i]}
-        write_frame(out / frame_name(i), m, half=a.half)
-        rec = {"file": frame_name(i), "time": round(float(times[i]), 6),
-               "height_range": [float(maps.height[i].min()), float(maps.height[i].max())]}
-        if a.png:
-            write_png_maps(out / "png", i, m, bits=a.png)
-        frames.append(rec)
-    for old in out.glob("frame_*.exr"):  # a longer earlier export in the same folder
-        if old.name not in {f["file"] for f in frames}:
-            old.unlink()
-    cfg = loaded.config
-    manifest = {
-        "ndae_version": __version__, "run": str(Path(a.run).resolve()), "iteration": loaded.iteration,
-        "seed": a.seed, "size": size, "t_start": cfg.t_start, "t_end": cfg.t_end, "frames": frames,
-        "channels": list(CHANNELS), "pixel_type": "half" if a.half else "float32",
-        "brdf": {"model": "lambert + cook-torrance", "distribution": "ggx", "anisotropy": cfg.brdf,
-                 "masking": "separable smith-ggx", "fresnel": "schlick, F0 = specular",
-                 "alpha": f"roughness used directly as GGX alpha, clamped to [{renderer.ALPHA_MIN}, 1]",
-                 "tangent": "texture +u (image right) orthogonalised against the normal; bitangent = n x t",
-                 "normal": "from height: central differences per pixel, edge padding, n = normalize(-dh/dx, -dh/dy, 1)"},
-        "light_intensity": float(loaded.variant.intensity(loaded.model)),
-        "camera": {"type": "pinhole", "fov_deg": renderer.geometry.FOV_DEG, "position": list(renderer.geometry.CAMERA),
-                   "look_at": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
-                   "plane": f"z = 0, x and y in [-{renderer.HALF_EXTENT:.6f}, {renderer.HALF_EXTENT:.6f}]"},
-        "flash": {"type": "point", "z": renderer.geometry.LIGHT_Z, "capture_position": [0.0, 0.0],
-                  "falloff": "inverse square", "tonemap": "clip(x, 1e-6, 1) ** (1 / 2.2)"},
-        "colour_space": "linear Rec.709 / sRGB primaries; albedos are BRDF parameters (no gamma)",
-        "orientation": "row 0 is the top of the image (+y, texture +v)",
-        "png_maps": f"{a.png}-bit in png/" if a.png else None,
-    }
-    write_manifest(out, manifest)
-    seconds = time.perf_counter() - tic
-    print(f"exported {len(times)} frames at {size}x{size} ({manifest['pixel_type']}) in {seconds:.1f} s -> {out}/")
-    return {"out": str(out), "frames": len(times), "seconds": round(seconds, 3), "solver_steps": steps}
 
 
 def _demo_train(a, kind: str):
@@ -303,6 +214,8 @@ def cmd_demo(a) -> dict:
     from ode.exemplar import load_exemplar
     from ode.sample import frame_times, load_run, sample_images
 
+    from .svbrdf import cmd_relight
+
     tic = time.perf_counter()
     out = Path(a.out)
     exemplar, run, cfg = _demo_train(a, a.kind)
@@ -317,8 +230,8 @@ def cmd_demo(a) -> dict:
         size = cfg.size  # the exemplar's own size: the flash geometry (and so the highlight) is comparable
         ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
         info = cmd_sample(argparse.Namespace(run=str(run), out=str(out / "sample"), size=size, frames=n, seed=1, fps=20.0))
-        relit = cmd_relight(argparse.Namespace(run=str(run), out=str(out / "relit"), light=list(NOVEL_LIGHTS),
-                                               rotating=True, renderer="jax", size=size, frames=n, seed=1, fps=20.0))
+        cmd_relight(argparse.Namespace(run=str(run), out=str(out / "relit"), light=list(NOVEL_LIGHTS), rotating=True,
+                                       renderer="jax", size=size, frames=n, seed=1, fps=20.0, variant=None, spp=16))
         from PIL import Image
 
         read = lambda folder: np.stack([np.asarray(Image.open(folder / f"frame_{i:04d}.png"), np.float32) / 255 for i in range(n)])
@@ -373,9 +286,11 @@ def main(argv: list[str] | None = None) -> int:
     from ode.train import NaNLossError
     from export.exr import ExportError
 
+    from .svbrdf import cmd_export, cmd_relight, cmd_render
+
     try:
         {"train": cmd_train, "sample": cmd_sample, "relight": cmd_relight, "export": cmd_export,
-         "demo": cmd_demo}[args.command](args)
+         "render": cmd_render, "demo": cmd_demo}[args.command](args)
     except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError, FileNotFoundError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)
         return 2

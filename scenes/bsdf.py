@@ -57,11 +57,17 @@ def _make_class():
 
         # -- the mapped shading frame (in the surface's local coordinates)
         def _frame(self, si, active):
+            """Tangent space = (+u direction, normal x it, normal) of the surface, in local coordinates; the mapped
+            normal lives in it, and the shading tangent is +u orthogonalised against the mapped normal."""
+            z = mi.Vector3f(0, 0, 1)
+            u = si.sh_frame.to_local(si.dp_du)
+            u = dr.select(dr.squared_norm(u - z * u.z) > 1e-12, u - z * u.z, mi.Vector3f(1, 0, 0))  # no UVs: local x
+            t0 = dr.normalize(u)
             if self.normal is None:
-                return mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 0, 1))
+                return mi.Frame3f(t0, dr.cross(z, t0), z)
             c = self.normal.eval(si, active)
-            n = dr.normalize(mi.Vector3f(c[0], c[1], c[2]))
-            t = dr.normalize(mi.Vector3f(1, 0, 0) - n * n.x)
+            n = dr.normalize(c[0] * t0 + c[1] * dr.cross(z, t0) + c[2] * z)
+            t = dr.normalize(t0 - n * dr.dot(n, t0))
             return mi.Frame3f(t, dr.cross(n, t), n)
 
         def _params(self, si, active):
@@ -147,6 +153,8 @@ def _make_class():
             callback.put("specular", self.specular, mi.ParamFlags.Differentiable)
             callback.put("alpha_u", self.alpha_u, mi.ParamFlags.Differentiable)
             callback.put("alpha_v", self.alpha_v, mi.ParamFlags.Differentiable)
+            if self.normal is not None:
+                callback.put("normal", self.normal, mi.ParamFlags.Differentiable)
 
         def to_string(self):
             return "NdaeBSDF[lambert + anisotropic GGX Cook-Torrance, Schlick F0 = specular]"

@@ -84,3 +84,35 @@ def render_flash(maps, light, intensity, res=None, spp=16, seed=0) -> np.ndarray
 def tonemap(x: np.ndarray) -> np.ndarray:
     """renderer.flash.tonemap, in numpy."""
     return np.power(np.clip(x, 1e-6, 1.0), 1.0 / 2.2)
+
+
+class FlashSequence:
+    """One Mitsuba scene of the flat sample reused for every frame and light: textures and the light position are
+    updated in place (rebuilding the scene costs ~0.15 s per frame in llvm_ad_rgb, an update ~0.005 s)."""
+
+    def __init__(self, size: int, intensity: float, res: int | None = None, spp: int = 16):
+        import mitsuba as mi
+
+        from .bsdf import register
+
+        register()
+        blank = {"diffuse": np.zeros((size, size, 3), np.float32), "specular": np.zeros((size, size, 3), np.float32),
+                 "roughness": np.full((size, size, 2), 0.5, np.float32),
+                 "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1))}
+        self.size = size
+        self.scene = mi.load_dict(flash_scene(blank, (0.0, 0.0), intensity, res, spp))
+        self.params = mi.traverse(self.scene)
+
+    def render(self, maps: dict[str, np.ndarray], light: tuple[float, float], seed: int = 0) -> np.ndarray:
+        """Linear RGB of one frame's maps under a flash at (x, y, 1)."""
+        import mitsuba as mi
+
+        if maps["diffuse"].shape[0] != self.size:
+            raise ValueError(f"maps of size {maps['diffuse'].shape[0]} given to a {self.size}^2 flash scene")
+        channels = {"diffuse": maps["diffuse"], "specular": maps["specular"], "alpha_u": maps["roughness"][..., 0:1],
+                    "alpha_v": maps["roughness"][..., 1:2], "normal": maps["normal"]}
+        for name, a in channels.items():
+            self.params[f"sample.bsdf.{name}.data"] = mi.TensorXf(np.ascontiguousarray(np.flipud(a.astype(np.float32))))
+        self.params["flash.position"] = mi.ScalarPoint3f(float(light[0]), float(light[1]), 1.0)
+        self.params.update()
+        return np.asarray(mi.render(self.scene, seed=seed), np.float32)[..., :3]

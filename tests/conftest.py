@@ -14,6 +14,7 @@ os.environ.setdefault("NDAE_OFFLINE", "1")  # never try to download VGG-19 from 
 
 # the bundled copy of ../shared/data/exemplars/rusting_steel.webp, so the suite runs in any checkout
 RUSTING_STEEL = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "rusting_steel.webp"
+COPPER = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "copper_patinating.webp"  # flash-lit
 
 
 def growing_spots(n: int = 12, size: int = 32, seed: int = 0) -> np.ndarray:
@@ -72,3 +73,21 @@ def trained_run(tmp_path_factory):
     )
     train(gif, root / "run", cfg, progress=False)
     return root / "run", gif
+
+
+@pytest.fixture(scope="session")
+def svbrdf_run(tmp_path_factory):
+    """One tiny trained svBRDF run (both phases) shared by the svBRDF, export and Mitsuba tests."""
+    from ode.config import PhaseConfig, preset
+    from ode.train import train
+    from ode.unet import UNetConfig
+
+    root = tmp_path_factory.mktemp("svbrdf")
+    cfg = dataclasses.replace(
+        preset("svbrdf", "quick"), size=16, crop=8, crops=2, frames=10,
+        unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
+        phases=(PhaseConfig("init", 6, 2, lr=1e-2), PhaseConfig("local", 6, 3, fresh_optimizer=True, lr=2e-3)),
+        eval_every=6, checkpoint_every=6, features="random",
+    )
+    train(COPPER, root / "run", cfg, progress=False)
+    return root / "run"

@@ -19,7 +19,6 @@ from ode.projection import SVBRDFVariant, make_variant, map_channels
 from ode.unet import UNetConfig
 from pipeline.cli import main
 
-COPPER = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "copper_patinating.webp"
 
 
 def _latent(size, diffuse, specular, au, av, height=0.0, brdf="anisotropic", free=9):
@@ -96,21 +95,6 @@ def test_config_checks_and_isotropic_preset():
         dataclasses.replace(cfg, crop=300).check()
     with pytest.raises(ValueError, match="svbrdf only"):
         with_brdf(preset("rgb", "quick"), "isotropic")
-
-
-@pytest.fixture(scope="session")
-def svbrdf_run(tmp_path_factory):
-    from ode.train import train
-
-    root = tmp_path_factory.mktemp("svbrdf")
-    cfg = dataclasses.replace(
-        preset("svbrdf", "quick"), size=16, crop=8, crops=2, frames=10,
-        unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
-        phases=(PhaseConfig("init", 6, 2, lr=1e-2), PhaseConfig("local", 6, 3, fresh_optimizer=True, lr=2e-3)),
-        eval_every=6, checkpoint_every=6, features="random",
-    )
-    train(COPPER, root / "run", cfg, progress=False)
-    return root / "run"
 
 
 def test_training_runs_both_phases_and_learns_the_intensity(svbrdf_run):

@@ -1,0 +1,30 @@
+"""Shared pieces of the commands that sample a run: the frame times and size they agree on, and sequence writing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def sample_setup(a):
+    """The run, size and frame times of sample / relight / export (the same defaults, so they produce the same maps
+    for the same seed): the exemplar's size and frame count unless --size / --frames say otherwise."""
+    from ode.sample import frame_times, load_run
+
+    loaded = load_run(a.run)
+    cfg = loaded.config
+    size = a.size or cfg.size
+    n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
+    return loaded, size, frame_times(cfg, n, warmup=getattr(a, "warmup", False))
+
+
+def write_sequence(images, folder: Path, video: Path | None, fps: float) -> None:
+    """Numbered PNGs in ``folder`` and, if given, an MP4 (upscaled to at least 256 px)."""
+    from export.media import write_mp4, write_png_sequence
+
+    write_png_sequence(images, folder)
+    if video is not None:
+        write_mp4(images, video, fps=fps, upscale=max(1, 256 // images.shape[1]))
+
+
+def intensity(loaded) -> float:
+    return round(float(loaded.variant.intensity(loaded.model)), 6)
