@@ -144,8 +144,8 @@ _SVBRDF_PAPER = TrainConfig(
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_PAPER, preset="quick", size=64, crop=32, crops=4,
     unet=UNetConfig(channels=18, widths=(16, 32), attention=False),
-    phases=(PhaseConfig("init", 250, 1, lr=3e-3), PhaseConfig("init", 150, 2, lr=5e-4),
-            PhaseConfig("local", 500, 6, fresh_optimizer=True, lr=5e-4)),
+    phases=(PhaseConfig("init", 120, 1, lr=3e-3), PhaseConfig("init", 150, 2, lr=5e-4),
+            PhaseConfig("local", 530, 6, fresh_optimizer=True, lr=5e-4)),
     lr=3e-3, lr_min=1e-4, eval_every=50, checkpoint_every=25, plateau_patience=200,
 )
 

@@ -94,6 +94,32 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0, help="from a run: the sampling seed")
     g.add_argument("--fps", type=float, default=20.0)
 
+    v = sub.add_parser("evaluate", help="the paper's metrics (Gram, SWD, non-straightness) for one or more runs")
+    v.add_argument("runs", nargs="+", metavar="RUN", help="ndae runs (rgb, svbrdf) and/or frame-wise baseline runs")
+    v.add_argument("--exemplar", required=True, help="the exemplar the runs were trained on")
+    v.add_argument("--relit-gt", help="svBRDF: folder with top/, left/, bottom-right/ ground-truth relit frames")
+    v.add_argument("--out", required=True, help="metrics JSON file")
+    v.add_argument("--features", choices=["auto", "vgg19", "random"], help="feature network (default: auto)")
+    v.add_argument("--seed", type=int, default=0)
+
+    y = sub.add_parser("synth", help="a synthetic dynamic material with relit ground truth (see --list)")
+    y.add_argument("name", nargs="?", help="rust, varnish or patina")
+    y.add_argument("--list", action="store_true", help="list the materials")
+    y.add_argument("--out", help="folder: exemplar/, relit/{top,left,bottom-right}/, maps/ (EXR), synth.json")
+    y.add_argument("--size", type=_positive, default=128)
+    y.add_argument("--frames", type=_positive, default=100)
+    y.add_argument("--seed", type=int, default=0)
+
+    b = sub.add_parser("baseline", help="baselines to compare with; `framewise`: per-frame texture optimisation")
+    b.add_argument("method", choices=["framewise"])
+    b.add_argument("exemplar")
+    b.add_argument("--out", required=True, help="baseline run folder (config.json, frames/)")
+    b.add_argument("--size", type=_positive, default=32)
+    b.add_argument("--frames", type=_positive, help="frames (default: the exemplar's, at most 100)")
+    b.add_argument("--iters", type=_positive, default=200, help="optimisation steps per frame")
+    b.add_argument("--features", choices=["auto", "vgg19", "random"])
+    b.add_argument("--seed", type=int, default=0)
+
     d = sub.add_parser("demo", help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
     d.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb",
@@ -286,11 +312,13 @@ def main(argv: list[str] | None = None) -> int:
     from ode.train import NaNLossError
     from export.exr import ExportError
 
+    from .evaluation import cmd_baseline, cmd_evaluate, cmd_synth
     from .svbrdf import cmd_export, cmd_relight, cmd_render
 
     try:
         {"train": cmd_train, "sample": cmd_sample, "relight": cmd_relight, "export": cmd_export,
-         "render": cmd_render, "demo": cmd_demo}[args.command](args)
+         "render": cmd_render, "evaluate": cmd_evaluate, "synth": cmd_synth, "baseline": cmd_baseline,
+         "demo": cmd_demo}[args.command](args)
     except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError, FileNotFoundError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)
         return 2

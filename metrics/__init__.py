@@ -1,0 +1,6 @@
+"""The paper's metrics (Tab. 1): realism (Gram distance and SWD to the exemplar frame at the same time) and
+coherence (non-straightness of the frames' feature trajectory)."""
+
+from .texture import non_straightness, realism
+
+__all__ = ["non_straightness", "realism"]

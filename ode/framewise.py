@@ -1,0 +1,83 @@
+"""The frame-wise baseline of the paper (Gatys-style): every exemplar frame is synthesised on its own by optimising
+an image from one fixed noise image against that frame's features with the training loss (SWD by default). Frames
+are realistic one by one but unrelated to each other in time: the coherence gap the ODE closes.
+
+A baseline run folder holds ``config.json`` (``kind: framewise``) and ``frames/frame_NNNN.png``; ``ndae evaluate``
+reads it like any run.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import __version__
+from .checkpoint import CONFIG, RunError, write_json
+from .exemplar import load_exemplar
+from .features import load_features
+from .losses import LOSSES, range_penalty_l1
+
+
+def framewise(exemplar_path: str | Path, run_dir: str | Path, size: int = 32, frames: int | None = None,
+              iters: int = 200, lr: float = 0.02, features: str = "auto", distance: str = "swd", seed: int = 0,
+              progress: bool = True) -> dict:
+    from export.media import write_png_sequence
+    from tqdm import tqdm
+
+    run = Path(run_dir)
+    if (run / CONFIG).exists():
+        raise RunError(f"{run}: already holds a run; choose another --out")
+    ex = load_exemplar(exemplar_path, size, frames or 100, 0.0, 1.0)  # at most 100 frames, as the presets
+    feats = load_features(features, seed=seed)
+    opt = optax.adam(lr)
+    noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
+
+    @jax.jit
+    def step(x, state, target_feats, key):
+        def loss(x):
+            return LOSSES[distance](feats(x), target_feats, key) + 100.0 * range_penalty_l1(x)
+
+        value, g = jax.value_and_grad(loss)(x)
+        updates, state = opt.update(g, state, x)
+        return optax.apply_updates(x, updates), state, value
+
+    target_features = jax.jit(lambda x: feats(x))
+    out, losses = [], []
+    tic = time.perf_counter()
+    for i in tqdm(range(len(ex.frames)), desc="framewise", unit="frame", disable=not progress, dynamic_ncols=True):
+        x, state = noise, opt.init(noise)
+        tf = target_features(jnp.asarray(ex.frames[i]))
+        for k in range(iters):
+            x, state, value = step(x, state, tf, jax.random.fold_in(jax.random.PRNGKey(seed + 1), k))
+        out.append(np.clip(np.asarray(x), 0.0, 1.0))
+        losses.append(float(value))
+    seconds = time.perf_counter() - tic
+    write_png_sequence(np.stack(out), run / "frames")
+    info = {"kind": "framewise", "exemplar": str(Path(exemplar_path).resolve()), "size": size, "frames": len(out),
+            "iters_per_frame": iters, "lr": lr, "distance": distance, "seed": seed, "feature_net": feats.info,
+            "exemplar_times": ex.times.tolist(), "final_losses": losses, "seconds": round(seconds, 2),
+            "ndae_version": __version__}
+    write_json(run / CONFIG, info)
+    return info
+
+
+def load_framewise(run_dir: str | Path) -> tuple[dict, np.ndarray]:
+    """A baseline run's config and its frames (N, S, S, 3) in [0, 1]."""
+    import json
+
+    from PIL import Image
+
+    run = Path(run_dir)
+    info = json.loads((run / CONFIG).read_text())
+    if info.get("kind") != "framewise":
+        raise RunError(f"{run / CONFIG}: not a frame-wise baseline run")
+    paths = [run / "frames" / f"frame_{i:04d}.png" for i in range(info["frames"])]
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise RunError(f"{missing[0]}: missing baseline frame")
+    return info, np.stack([np.asarray(Image.open(p).convert("RGB"), np.float32) / 255.0 for p in paths])

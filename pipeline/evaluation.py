@@ -1,0 +1,131 @@
+"""The evaluation commands: ``ndae evaluate`` (the paper's Tab. 1 for one or more runs), ``ndae synth`` (synthetic
+dynamic materials with relit ground truth) and ``ndae baseline framewise``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .commands import sample_setup
+
+
+def cmd_synth(a) -> dict | None:
+    from scenes.synthetic import MATERIALS, write_dataset
+
+    if a.list or not a.name:
+        for name, (_, text) in MATERIALS.items():
+            print(f"{name:8s} {text}")
+        return None
+    if not a.out:
+        raise ValueError("ndae synth NAME needs --out DIR")
+    tic = time.perf_counter()
+    info = write_dataset(a.name, Path(a.out), size=a.size, frames=a.frames, seed=a.seed)
+    print(f"synthesised '{a.name}': {a.frames} frames at {a.size}x{a.size} with {info['renderer']} in "
+          f"{time.perf_counter() - tic:.1f} s -> {a.out}/exemplar (train on this), {a.out}/relit (--relit-gt), "
+          f"{a.out}/maps (true maps, EXR)")
+    return info
+
+
+def cmd_baseline(a) -> dict:
+    from ode.framewise import framewise
+
+    info = framewise(a.exemplar, a.out, size=a.size, frames=a.frames, iters=a.iters, features=a.features or "auto",
+                     seed=a.seed)
+    print(f"frame-wise baseline: {info['frames']} frames at {info['size']}x{info['size']}, {info['iters_per_frame']} "
+          f"steps each, in {info['seconds']:.1f} s -> {a.out}/frames")
+    return info
+
+
+def _read_folder(folder: Path, size: int, n: int) -> np.ndarray:
+    from ode.exemplar import load_exemplar
+
+    return load_exemplar(folder, size, n, 0.0, 1.0).frames
+
+
+def _method_frames(run: Path, features):
+    """(kind, label, frames (N, S, S, 3), times in [0, 1], a function light -> frames for svBRDF runs, size)."""
+    import argparse
+
+    from ode.checkpoint import read_config
+
+    meta = read_config(run)
+    if meta.get("kind") == "framewise":
+        from ode.framewise import load_framewise
+
+        info, frames = load_framewise(run)
+        times = np.asarray(info["exemplar_times"])
+        return "framewise", "frame-wise (Gatys-style)", frames, times, None, info["size"]
+    from ode.sample import render_frames, sample_images, sample_maps
+
+    loaded, size, times = sample_setup(argparse.Namespace(run=str(run), size=None, frames=None))
+    cfg = loaded.config
+    unit = (times - cfg.t_start) / (cfg.t_end - cfg.t_start)
+    if cfg.kind == "svbrdf":
+        maps, _ = sample_maps(loaded, size, times, seed=0)
+        frames = render_frames(loaded, maps, (0.0, 0.0))
+        return "svbrdf", f"ndae svBRDF ({cfg.preset})", frames, unit, (lambda xy: render_frames(loaded, maps, xy)), size
+    frames, _ = sample_images(loaded, size, times, seed=0)
+    return "rgb", f"ndae RGB ({cfg.preset})", frames, unit, None, size
+
+
+def cmd_evaluate(a) -> dict:
+    """Realism (Gram, SWD to the exemplar frame at the same time) and non-straightness for each run, the
+    exemplar's own non-straightness, and for svBRDF runs realism under novel flashes against ground truth."""
+    from ode.checkpoint import write_json
+    from ode.exemplar import load_exemplar
+    from ode.features import load_features
+    from metrics import non_straightness, realism
+
+    features = load_features(a.features or "auto", seed=a.seed)
+    rows, sizes = [], set()
+    for run in a.runs:
+        tic = time.perf_counter()
+        kind, label, frames, unit, relight, size = _method_frames(Path(run), features)
+        ex = load_exemplar(a.exemplar, size, 100, 0.0, 1.0)
+        targets = ex.frames[ex.index_at(unit)]
+        r = realism(features, frames, targets, seed=a.seed)
+        row = {"method": label, "run": str(Path(run).resolve()), "kind": kind, "size": size, "frames": len(frames),
+               "gram": r["gram"], "swd": r["swd"], "non_straightness": non_straightness(features, frames)}
+        if kind == "svbrdf" and a.relit_gt:
+            novel = {}
+            for light in ("top", "left", "bottom-right"):
+                gt_dir = Path(a.relit_gt) / light
+                if not gt_dir.is_dir():
+                    raise ValueError(f"{gt_dir}: missing ground-truth relit frames (expected top/, left/, bottom-right/)")
+                from renderer.geometry import LIGHTS
+
+                gt = load_exemplar(gt_dir, size, 100, 0.0, 1.0)
+                novel[light] = realism(features, relight(LIGHTS[light]), gt.frames[gt.index_at(unit)], seed=a.seed)
+            row["gram_novel"] = float(np.mean([v["gram"] for v in novel.values()]))
+            row["swd_novel"] = float(np.mean([v["swd"] for v in novel.values()]))
+            row["novel_per_light"] = {k: {"gram": v["gram"], "swd": v["swd"]} for k, v in novel.items()}
+        row["seconds"] = round(time.perf_counter() - tic, 2)
+        rows.append(row)
+        sizes.add(size)
+    size = sorted(sizes)[0]
+    ex = load_exemplar(a.exemplar, size, 100, 0.0, 1.0)
+    rows.append({"method": "exemplar", "kind": "exemplar", "size": size, "frames": len(ex.frames),
+                 "non_straightness": non_straightness(features, ex.frames)})
+    result = {"exemplar": str(Path(a.exemplar).resolve()), "feature_net": features.info, "seed": a.seed,
+              "metrics": {"gram": "mean Gram-matrix distance to the exemplar frame at the same time",
+                          "swd": "mean sliced Wasserstein distance, same pairing",
+                          "non_straightness": "mean angle (rad) between successive feature-trajectory steps"},
+              "rows": rows}
+    write_json(Path(a.out), result)
+    _print_table(result)
+    return result
+
+
+def _print_table(result: dict) -> None:
+    cols = [("method", "method"), ("gram", "Gram"), ("swd", "SWD"), ("non_straightness", "non-straight."),
+            ("gram_novel", "Gram novel"), ("swd_novel", "SWD novel"), ("seconds", "s")]
+    fmt = lambda v: "-" if v is None else (f"{v:.4f}" if isinstance(v, float) else str(v))
+    table = [[c[1] for c in cols]] + [[fmt(r.get(k)) for k, _ in cols] for r in result["rows"]]
+    widths = [max(len(row[i]) for row in table) for i in range(len(cols))]
+    print(f"features: {result['feature_net']['features']}; exemplar: {result['exemplar']}")
+    for i, row in enumerate(table):
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths)))
+        if i == 0:
+            print("  ".join("-" * w for w in widths))

@@ -1,0 +1,139 @@
+"""metrics/, `ndae evaluate`, `ndae synth` and `ndae baseline framewise`."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from metrics import non_straightness, realism
+from pipeline.cli import main
+
+from conftest import RUSTING_STEEL
+
+
+def identity(x):
+    return [x]
+
+
+def test_non_straightness_closed_forms():
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(size=(2, 8, 8, 3)).astype(np.float32)
+    line = np.stack([a + (b - a) * s for s in np.linspace(0, 1, 7)])
+    assert non_straightness(identity, line) == pytest.approx(0.0, abs=1e-3)
+    zigzag = np.stack([a if i % 2 else b for i in range(7)])
+    assert non_straightness(identity, zigzag) == pytest.approx(np.pi, abs=1e-3)
+    walk = rng.normal(size=(200, 8, 8, 3)).astype(np.float32)
+    assert non_straightness(identity, walk) == pytest.approx(2 * np.pi / 3, abs=0.1)  # iid frames: steps anti-correlate
+    with pytest.raises(ValueError, match="at least 3"):
+        non_straightness(identity, line[:2])
+
+
+def test_realism_is_zero_for_identical_frames():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(size=(3, 8, 8, 3)).astype(np.float32)
+    r = realism(identity, x, x)
+    assert r["gram"] == pytest.approx(0.0, abs=1e-9) and r["swd"] == pytest.approx(0.0, abs=1e-9)
+    r2 = realism(identity, x, x[::-1].copy() * 0.5)
+    assert r2["gram"] > 1e-4 and r2["swd"] > 1e-4 and len(r2["swd_per_frame"]) == 3
+
+
+def _fake_framewise_run(folder, frames, times):
+    from export.media import write_png_sequence
+
+    write_png_sequence(frames, folder / "frames")
+    (folder / "config.json").write_text(json.dumps({"kind": "framewise", "size": frames.shape[1], "frames": len(frames),
+                                                    "exemplar_times": [float(t) for t in times]}))
+
+
+def test_evaluate_penalises_a_sequence_shuffled_in_time(tmp_path, capsys):
+    """The exemplar itself as a 'method' (in order) against the same frames shuffled in time: realism to the
+    same-time frame and coherence both get worse."""
+    from ode.exemplar import load_exemplar
+
+    ex = load_exemplar(RUSTING_STEEL, 32, 30, 0.0, 1.0)
+    order = np.random.default_rng(0).permutation(len(ex.frames))
+    _fake_framewise_run(tmp_path / "ordered", ex.frames, ex.times)
+    _fake_framewise_run(tmp_path / "shuffled", ex.frames[order], ex.times)
+    out = tmp_path / "metrics.json"
+    assert main(["evaluate", str(tmp_path / "ordered"), str(tmp_path / "shuffled"), "--exemplar", str(RUSTING_STEEL),
+                 "--out", str(out), "--features", "random"]) == 0
+    m = json.loads(out.read_text())
+    ordered, shuffled, exemplar = m["rows"]
+    assert m["feature_net"]["features"] == "random-multiscale-v1" and m["seed"] == 0
+    assert shuffled["gram"] > ordered["gram"] and shuffled["swd"] > ordered["swd"]
+    assert shuffled["non_straightness"] > ordered["non_straightness"] + 0.2
+    assert exemplar["method"] == "exemplar" and exemplar["non_straightness"] > 0
+    table = capsys.readouterr().out
+    assert "non-straight." in table and "exemplar" in table and table.count("frame-wise") == 2
+
+
+def test_synth_layout_and_ground_truth_consistency(tmp_path, capsys):
+    from export.exr import read_frame, read_manifest
+    from scenes.synthetic import INTENSITY, NOVEL, render_jax
+
+    assert main(["synth", "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert all(n in listed for n in ("rust", "varnish", "patina"))
+    out = tmp_path / "rust"
+    assert main(["synth", "rust", "--out", str(out), "--size", "16", "--frames", "6"]) == 0
+    manifest = read_manifest(out / "maps")
+    assert len(manifest["frames"]) == 6 and manifest["size"] == 16
+    for i in (0, 5):
+        maps = read_frame(out / "maps" / f"frame_{i:04d}.exr")
+        png = np.asarray(Image.open(out / "exemplar" / f"frame_{i:04d}.png"), np.float32) / 255
+        np.testing.assert_allclose(render_jax(maps, (0.0, 0.0), INTENSITY), png, atol=1 / 255 + 1e-4)
+        for light, xy in NOVEL.items():
+            png = np.asarray(Image.open(out / "relit" / light / f"frame_{i:04d}.png"), np.float32) / 255
+            np.testing.assert_allclose(render_jax(maps, xy, INTENSITY), png, atol=1 / 255 + 1e-4)
+    first, last = read_frame(out / "maps" / "frame_0000.exr"), read_frame(out / "maps" / "frame_0005.exr")
+    assert last["roughness"].mean() > first["roughness"].mean() + 0.05  # rust roughens the surface
+    assert last["diffuse"][..., 2].mean() < first["diffuse"][..., 2].mean() - 0.05  # and turns the blue paint brown
+    assert main(["synth", "chrome", "--out", str(tmp_path / "x")]) == 2
+
+
+@pytest.mark.parametrize("name", ["varnish", "patina"])
+def test_synthetic_processes_change_the_right_way(name):
+    from scenes.synthetic import material_maps
+
+    a, b = material_maps(name, 32, np.array([0.0, 1.0]))
+    assert b["specular"].mean() < a["specular"].mean() - 0.2  # highlights fade in both
+    if name == "varnish":
+        assert b["roughness"].mean() > a["roughness"].mean() + 0.2
+    else:
+        assert a["roughness"][..., 0].mean() < 0.5 * a["roughness"][..., 1].mean()  # brushed: anisotropic
+        assert abs(b["roughness"][..., 0].mean() - b["roughness"][..., 1].mean()) < 0.05  # patina: isotropic
+        assert b["diffuse"][..., 1].mean() > a["diffuse"][..., 1].mean() + 0.2  # green
+
+
+def test_framewise_baseline_and_evaluating_it_with_an_ode_run(trained_run, tmp_path):
+    run, gif = trained_run
+    base = tmp_path / "framewise"
+    assert main(["baseline", "framewise", str(gif), "--out", str(base), "--size", "16", "--frames", "4",
+                 "--iters", "30", "--features", "random"]) == 0
+    cfg = json.loads((base / "config.json").read_text())
+    assert cfg["kind"] == "framewise" and cfg["frames"] == 4 and len(list((base / "frames").glob("*.png"))) == 4
+    assert cfg["final_losses"][0] < 5.0
+    out = tmp_path / "m.json"
+    assert main(["evaluate", str(run), str(base), "--exemplar", str(gif), "--out", str(out), "--features", "random"]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["kind"] for r in rows] == ["rgb", "framewise", "exemplar"]
+    assert all(np.isfinite(r["non_straightness"]) for r in rows)
+
+
+def test_evaluate_svbrdf_with_relit_ground_truth(svbrdf_run, tmp_path):
+    gt = tmp_path / "gt"
+    assert main(["synth", "patina", "--out", str(gt), "--size", "16", "--frames", "5"]) == 0
+    out = tmp_path / "m.json"
+    assert main(["evaluate", str(svbrdf_run), "--exemplar", str(gt / "exemplar"), "--relit-gt", str(gt / "relit"),
+                 "--out", str(out), "--features", "random"]) == 0
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["kind"] == "svbrdf" and set(row["novel_per_light"]) == {"top", "left", "bottom-right"}
+    assert np.isfinite(row["gram_novel"]) and row["swd_novel"] > 0
+    import shutil
+
+    shutil.rmtree(gt / "relit" / "left")
+    assert main(["evaluate", str(svbrdf_run), "--exemplar", str(gt / "exemplar"), "--relit-gt", str(gt / "relit"),
+                 "--out", str(out), "--features", "random"]) == 2
