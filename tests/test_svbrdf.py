@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +12,7 @@ import pytest
 from PIL import Image
 
 import renderer
-from ode.config import PhaseConfig, preset, with_brdf
+from ode.config import preset, with_brdf
 from ode.features import load_features
 from ode.projection import SVBRDFVariant, make_variant, map_channels
 from ode.unet import UNetConfig
