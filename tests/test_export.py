@@ -120,7 +120,8 @@ def test_mitsuba_relight_matches_jax_relight(svbrdf_run, tmp_path, variant):
             rel = np.abs(a - b) / np.maximum(b, 8.0)
             # pixel-centre (JAX) vs 16 jittered samples over the pixel (Mitsuba): equal up to the pixel footprint,
             # which matters only at the near-mirror pixels of this barely trained run
-            assert np.median(rel) < 0.01 and np.mean(rel) < 0.06, (light, i, np.median(rel), np.mean(rel))
+            assert np.median(rel) < 0.01 and np.quantile(rel, 0.9) < 0.05 and np.mean(rel) < 0.1, \
+                (light, i, np.median(rel), np.quantile(rel, 0.9), np.mean(rel))
 
 
 def test_render_teaser_and_flash_scenes(exported, tmp_path):
