@@ -37,23 +37,27 @@ def framewise(exemplar_path: str | Path, run_dir: str | Path, size: int = 32, fr
     opt = optax.adam(lr)
     noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
 
+    def loss(x, target_feats, key):
+        return LOSSES[distance](feats(x), target_feats, key) + 100.0 * range_penalty_l1(x)
+
     @jax.jit
-    def step(x, state, target_feats, key):
-        def loss(x):
-            return LOSSES[distance](feats(x), target_feats, key) + 100.0 * range_penalty_l1(x)
+    def optimise(target: jax.Array, key: jax.Array):
+        """All ``iters`` Adam steps of one frame in one compiled loop (no per-step Python dispatch)."""
+        target_feats = feats(target)
 
-        value, g = jax.value_and_grad(loss)(x)
-        updates, state = opt.update(g, state, x)
-        return optax.apply_updates(x, updates), state, value
+        def body(carry, k):
+            x, state = carry
+            value, g = jax.value_and_grad(loss)(x, target_feats, k)
+            updates, state = opt.update(g, state, x)
+            return (optax.apply_updates(x, updates), state), value
 
-    target_features = jax.jit(lambda x: feats(x))
+        (x, _), values = jax.lax.scan(body, (noise, opt.init(noise)), jax.random.split(key, iters))
+        return x, values[-1]
+
     out, losses = [], []
     tic = time.perf_counter()
     for i in tqdm(range(len(ex.frames)), desc="framewise", unit="frame", disable=not progress, dynamic_ncols=True):
-        x, state = noise, opt.init(noise)
-        tf = target_features(jnp.asarray(ex.frames[i]))
-        for k in range(iters):
-            x, state, value = step(x, state, tf, jax.random.fold_in(jax.random.PRNGKey(seed + 1), k))
+        x, value = optimise(jnp.asarray(ex.frames[i]), jax.random.PRNGKey(seed + 1))
         out.append(np.clip(np.asarray(x), 0.0, 1.0))
         losses.append(float(value))
     seconds = time.perf_counter() - tic
