@@ -10,11 +10,12 @@ import sys
 import time
 from pathlib import Path
 
-BUNDLED = {"rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
-           "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp"}
 from renderer.geometry import NOVEL_LIGHTS
 
 from .commands import intensity, sample_setup, write_sequence
+
+BUNDLED = {"rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
+           "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp"}
 
 # the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF)
 DEMO_TRAIN_BUDGET_S = {"rgb": 11 * 60, "svbrdf": 16 * 60}
@@ -218,10 +219,11 @@ def _demo_train(a, kind: str):
     return exemplar, run, cfg
 
 
-def _strip(top, bottom, picks):
+def _strip(rows, picks):
+    """One row per sequence, the frames at ``picks`` side by side."""
     import numpy as np
 
-    return np.concatenate([np.concatenate(list(top[picks]), axis=1), np.concatenate(list(bottom[picks]), axis=1)], axis=0)
+    return np.concatenate([np.concatenate(list(r[picks]), axis=1) for r in rows], axis=0)
 
 
 def _save_png(image, path: Path, scale: int) -> None:
@@ -265,8 +267,8 @@ def cmd_demo(a) -> dict:
         both = side_by_side(ex.frames[ex.index_at(times)], centre)
         up = max(1, 256 // size)
         mp4, gif = write_mp4(both, out / "side_by_side.mp4", upscale=up), write_gif(both, out / "side_by_side.gif", upscale=up)
-        rows = [ex.frames[ex.index_at(times[picks])], centre[picks]] + [read(out / "relit" / l)[picks] for l in NOVEL_LIGHTS]
-        _save_png(np.concatenate([np.concatenate(list(r), axis=1) for r in rows], axis=0), out / "strip.png", 2)
+        rows = [ex.frames[ex.index_at(times)], centre] + [read(out / "relit" / l) for l in NOVEL_LIGHTS]
+        _save_png(_strip(rows, picks), out / "strip.png", 2)
         _save_png(read(out / "sample" / "maps")[picks[-1]], out / "maps_last_frame.png", 2)
         summary.update(sample_size=size, solver_steps=info["solver_steps"], light_intensity=info["light_intensity"],
                        side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), strip=str(out / "strip.png"),
@@ -286,7 +288,7 @@ def cmd_demo(a) -> dict:
         up = max(1, 256 // size)
         mp4, gif = write_mp4(both, out / "side_by_side.mp4", upscale=up), write_gif(both, out / "side_by_side.gif", upscale=up)
         _save_png(np.tile(images[-1], (2, 2, 1)), out / "tiled_last_frame.png", up)
-        _save_png(_strip(ex.frames[ex.index_at(times)], images, picks), out / "strip.png", 2)
+        _save_png(_strip([ex.frames[ex.index_at(times)], images], picks), out / "strip.png", 2)
         summary.update(sample_size=size, solver_steps=steps, sample_frames=str(sample_dir / "frames"),
                        side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), tiled=str(out / "tiled_last_frame.png"),
                        strip=str(out / "strip.png"))

@@ -38,13 +38,7 @@ def cmd_baseline(a) -> dict:
     return info
 
 
-def _read_folder(folder: Path, size: int, n: int) -> np.ndarray:
-    from ode.exemplar import load_exemplar
-
-    return load_exemplar(folder, size, n, 0.0, 1.0).frames
-
-
-def _method_frames(run: Path, features):
+def _method_frames(run: Path):
     """(kind, label, frames (N, S, S, 3), times in [0, 1], a function light -> frames for svBRDF runs, size)."""
     import argparse
 
@@ -73,30 +67,38 @@ def _method_frames(run: Path, features):
 def cmd_evaluate(a) -> dict:
     """Realism (Gram, SWD to the exemplar frame at the same time) and non-straightness for each run, the
     exemplar's own non-straightness, and for svBRDF runs realism under novel flashes against ground truth."""
+    from functools import cache
+
+    from metrics import non_straightness, realism
     from ode.checkpoint import write_json
     from ode.exemplar import load_exemplar
     from ode.features import load_features
-    from metrics import non_straightness, realism
+    from renderer.geometry import LIGHTS, NOVEL_LIGHTS
+
+    if a.relit_gt:  # bad input fails before any sampling
+        for light in NOVEL_LIGHTS:
+            if not (Path(a.relit_gt) / light).is_dir():
+                raise ValueError(f"{Path(a.relit_gt) / light}: missing ground-truth relit frames "
+                                 f"(expected {', '.join(l + '/' for l in NOVEL_LIGHTS)})")
+
+    @cache
+    def frames_of(folder: str, size: int):  # each exemplar / ground-truth folder is read once per size
+        return load_exemplar(folder, size, 100, 0.0, 1.0)
 
     features = load_features(a.features or "auto", seed=a.seed)
     rows, sizes = [], set()
     for run in a.runs:
         tic = time.perf_counter()
-        kind, label, frames, unit, relight, size = _method_frames(Path(run), features)
-        ex = load_exemplar(a.exemplar, size, 100, 0.0, 1.0)
+        kind, label, frames, unit, relight, size = _method_frames(Path(run))
+        ex = frames_of(a.exemplar, size)
         targets = ex.frames[ex.index_at(unit)]
         r = realism(features, frames, targets, seed=a.seed)
         row = {"method": label, "run": str(Path(run).resolve()), "kind": kind, "size": size, "frames": len(frames),
                "gram": r["gram"], "swd": r["swd"], "non_straightness": non_straightness(features, frames)}
         if kind == "svbrdf" and a.relit_gt:
             novel = {}
-            for light in ("top", "left", "bottom-right"):
-                gt_dir = Path(a.relit_gt) / light
-                if not gt_dir.is_dir():
-                    raise ValueError(f"{gt_dir}: missing ground-truth relit frames (expected top/, left/, bottom-right/)")
-                from renderer.geometry import LIGHTS
-
-                gt = load_exemplar(gt_dir, size, 100, 0.0, 1.0)
+            for light in NOVEL_LIGHTS:
+                gt = frames_of(str(Path(a.relit_gt) / light), size)
                 novel[light] = realism(features, relight(LIGHTS[light]), gt.frames[gt.index_at(unit)], seed=a.seed)
             row["gram_novel"] = float(np.mean([v["gram"] for v in novel.values()]))
             row["swd_novel"] = float(np.mean([v["swd"] for v in novel.values()]))
@@ -105,7 +107,7 @@ def cmd_evaluate(a) -> dict:
         rows.append(row)
         sizes.add(size)
     size = sorted(sizes)[0]
-    ex = load_exemplar(a.exemplar, size, 100, 0.0, 1.0)
+    ex = frames_of(a.exemplar, size)
     rows.append({"method": "exemplar", "kind": "exemplar", "size": size, "frames": len(ex.frames),
                  "non_straightness": non_straightness(features, ex.frames)})
     result = {"exemplar": str(Path(a.exemplar).resolve()), "feature_net": features.info, "seed": a.seed,

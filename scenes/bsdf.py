@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-ALPHA_MIN = 1e-3  # = renderer.ALPHA_MIN (scenes/ does not import the learning code; a test checks they agree)
+from renderer.brdf import ALPHA_MIN  # the same clamp as the JAX renderer
 P_SPEC_RANGE = (0.1, 0.9)
 _REGISTERED: set[str] = set()
 

@@ -8,12 +8,10 @@ bitmap row 0 is texture v = 0 (the bottom), ndae's row 0 is the top, so maps are
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-FOV_DEG = 50.0
-HALF_EXTENT = math.tan(math.radians(FOV_DEG / 2))
+import renderer
+from renderer.geometry import FOV_DEG, HALF_EXTENT
 
 
 def texture(array: np.ndarray, filter_type: str = "nearest") -> dict:
@@ -82,8 +80,8 @@ def render_flash(maps, light, intensity, res=None, spp=16, seed=0) -> np.ndarray
 
 
 def tonemap(x: np.ndarray) -> np.ndarray:
-    """renderer.flash.tonemap, in numpy."""
-    return np.power(np.clip(x, 1e-6, 1.0), 1.0 / 2.2)
+    """renderer/'s tone map, for Mitsuba's linear output (numpy in, numpy out)."""
+    return np.asarray(renderer.tonemap(x))
 
 
 class FlashSequence:

@@ -23,7 +23,9 @@ from typing import Callable
 
 import numpy as np
 
-NOVEL = {"top": (0.0, 0.6), "left": (-0.5, 0.0), "bottom-right": (0.5, -0.5)}  # = renderer.geometry.LIGHTS
+from renderer.geometry import LIGHTS, NOVEL_LIGHTS
+
+NOVEL = {k: LIGHTS[k] for k in NOVEL_LIGHTS}
 INTENSITY = 1.5
 
 
@@ -41,10 +43,6 @@ def tileable_noise(size: int, scale: float, seed: int) -> np.ndarray:
 def _smoothstep(x):
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3 - 2 * x)
-
-
-def _mix(a, b, m):
-    return a * (1 - m[..., None]) + b * m[..., None] if np.ndim(a) and np.shape(a)[-1:] == (3,) else a * (1 - m) + b * m
 
 
 def rust(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
@@ -145,7 +143,7 @@ def write_dataset(name: str, out: Path, size: int = 64, frames: int = 50, seed: 
             renderer_name = f"mitsuba {variant} (ndae BSDF, pixel centres)"
         except ValueError:
             pass
-    lights = {"centre": (0.0, 0.0), **NOVEL}
+    lights = {"centre": LIGHTS["centre"], **NOVEL}
     images = {k: [] for k in lights}
     for m in tqdm(maps, desc=f"synth {name}", unit="frame", disable=not progress, dynamic_ncols=True):
         for k, xy in lights.items():
