@@ -29,6 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .layers import conv_valid
+
 VGG19_FILE = "vgg19-dcbb9e9d.pth"
 VGG19_URL = f"https://download.pytorch.org/models/{VGG19_FILE}"
 _VGG19_CFG = (64, 64, "P", 128, 128, "P", 256, 256, 256, 256, "P", 512, 512, 512, 512, "P", 512, 512, 512, 512)
@@ -45,8 +47,7 @@ class WeightsError(RuntimeError):
 def _conv_reflect(x: Float[Array, "h w c"], w: Float[Array, "k k ci co"], b: Float[Array, " co"]) -> Float[Array, "h w co"]:
     p = w.shape[0] // 2
     x = jnp.pad(x, ((p, p), (p, p), (0, 0)), mode="reflect")
-    y = jax.lax.conv_general_dilated(x[None], w, (1, 1), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))[0]
-    return y + b
+    return conv_valid(x, w) + b
 
 
 def _avg_pool2(x: Float[Array, "h w c"]) -> Float[Array, "h2 w2 c"]:

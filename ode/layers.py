@@ -31,31 +31,32 @@ def _patches(xp: Float[Array, "h w cin"], k: int, out_h: int, out_w: int) -> Flo
 def conv_valid(xp: Float[Array, "h w cin"], w: Float[Array, "k k cin cout"]) -> Float[Array, "h2 w2 cout"]:
     """A 'VALID' NHWC convolution whose backward pass stays fast inside loops.
 
-    XLA:CPU's own weight-gradient convolution is 20-90x slower inside a while loop (the ODE solver's backward pass)
+    XLA:CPU's own gradient convolutions are 20-90x slower inside a while loop (the ODE solver's backward pass)
     than unrolled (benchmarks/); here the input gradient is a forward convolution with the flipped kernel and the
-    weight gradient an im2col matmul, both of which keep their speed in a loop body. Same mathematics."""
+    weight gradient an im2col matmul, both of which keep their speed in a loop body. Same mathematics. The weight
+    gradient is only computed when the weight is being differentiated (not for the fixed feature networks)."""
     return _conv_valid(xp, w)
 
 
 def _conv_fwd(xp, w):
-    return _conv_valid(xp, w), (xp, w)
+    return _conv_valid(xp.value, w.value), (xp.value, w.value, w.perturbed)
 
 
 def _conv_bwd(res, g):
-    xp, w = res
+    xp, w, need_dw = res
     k, cin, cout = w.shape[0], w.shape[2], w.shape[3]
     oh, ow = g.shape[0], g.shape[1]
     if k == 1:
         dxp = g @ w[0, 0].T
-        dw = (xp.reshape(-1, cin).T @ g.reshape(-1, cout)).reshape(w.shape)
+        dw = (xp.reshape(-1, cin).T @ g.reshape(-1, cout)).reshape(w.shape) if need_dw else None
         return dxp, dw
     gp = jnp.pad(g, ((k - 1, k - 1), (k - 1, k - 1), (0, 0)))
     dxp = _conv_valid(gp, jnp.flip(w, (0, 1)).transpose(0, 1, 3, 2))
-    dw = (_patches(xp, k, oh, ow).T @ g.reshape(-1, cout)).reshape(w.shape)
+    dw = (_patches(xp, k, oh, ow).T @ g.reshape(-1, cout)).reshape(w.shape) if need_dw else None
     return dxp, dw
 
 
-conv_valid.defvjp(_conv_fwd, _conv_bwd)
+conv_valid.defvjp(_conv_fwd, _conv_bwd, symbolic_zeros=True)
 
 
 def _uniform(key, shape, fan_in):

@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
+from .sorting import sort_last
+
 
 def _flat(f: Float[Array, "h w c"]) -> Float[Array, "n c"]:
     return f.reshape(-1, f.shape[-1])
@@ -18,11 +20,11 @@ def sliced_wasserstein_layer(x: Float[Array, "h w c"], y: Float[Array, "hh ww c"
     c = fx.shape[-1]
     dirs = jax.random.normal(key, (c, c))
     dirs = dirs / jnp.linalg.norm(dirs, axis=0, keepdims=True)
-    px = jnp.sort(fx @ dirs, axis=0)
-    py = jnp.sort(fy @ dirs, axis=0)
-    n, m = px.shape[0], py.shape[0]
+    px = sort_last((fx @ dirs).T)  # (c, n): each direction's projections sorted
+    py = sort_last((fy @ dirs).T)
+    n, m = px.shape[1], py.shape[1]
     if n != m:
-        py = py[(jnp.arange(n) * m) // n]
+        py = py[:, (jnp.arange(n) * m) // n]
     return jnp.mean(jnp.square(px - py))
 
 

@@ -147,7 +147,8 @@ class SVBRDFVariant(eqx.Module):
             tgt = jax.lax.dynamic_slice(target, (row, col, 0), (c, c, 3))
             return LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
 
-        return jnp.mean(jax.vmap(one)(jax.random.split(key, self.crops)))
+        # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
+        return jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops)))
 
     def loss(self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "s s 3"], key) -> Float[Array, ""]:
         if phase == "init":

@@ -150,18 +150,19 @@ def test_gradients_match_nchw_reference():
         np.testing.assert_allclose(a, b, atol=1e-4, rtol=1e-3)
 
 
-@pytest.mark.parametrize("k", [1, 3])
-def test_conv_custom_vjp_matches_autodiff(k):
-    x = jax.random.normal(jax.random.PRNGKey(0), (9, 7, 5))
+@pytest.mark.parametrize("argnums", [(0, 1), 0, 1])  # both; input only (fixed feature weights); weight only
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_conv_custom_vjp_matches_autodiff(k, argnums):
+    x = jax.random.normal(jax.random.PRNGKey(0), (9 + k, 7 + k, 5))
     w = jax.random.normal(jax.random.PRNGKey(1), (k, k, 5, 4))
 
     def plain(x, w):
         return jax.lax.conv_general_dilated(x[None], w, (1, 1), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))[0]
 
     g = jax.random.normal(jax.random.PRNGKey(2), plain(x, w).shape)
-    ours = jax.grad(lambda x, w: jnp.sum(conv_valid(x, w) * g), argnums=(0, 1))(x, w)
-    ref = jax.grad(lambda x, w: jnp.sum(plain(x, w) * g), argnums=(0, 1))(x, w)
-    for a, b in zip(ours, ref):
+    ours = jax.jit(jax.grad(lambda x, w: jnp.sum(conv_valid(x, w) * g), argnums=argnums))(x, w)
+    ref = jax.grad(lambda x, w: jnp.sum(plain(x, w) * g), argnums=argnums)(x, w)
+    for a, b in zip(jax.tree_util.tree_leaves(ours), jax.tree_util.tree_leaves(ref)):
         np.testing.assert_allclose(a, b, atol=1e-4, rtol=1e-4)
 
 
