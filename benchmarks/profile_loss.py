@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,16 +21,13 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def _time(f, *args, n=5) -> float:
+    """Median seconds of ``n`` calls of jitted ``f`` after a first (compiling) call."""
     import jax
 
-    f = jax.jit(f)
-    jax.block_until_ready(f(*args))
-    times = []
-    for _ in range(n):
-        t = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        times.append(time.perf_counter() - t)
-    return sorted(times)[len(times) // 2]
+    import speed
+
+    jf = jax.jit(f)
+    return speed._timed(lambda: jf(*args), n=n)[1]
 
 
 def main() -> None:
@@ -75,9 +71,12 @@ def main() -> None:
         return jnp.mean(jax.lax.map(lambda a: one(*a), (x, y, k)))
 
     def both(label, f, *args, n=5):
+        # a fresh wrapper and empty caches for each path: a cached trace would keep the other path's code
+        jax.clear_caches()
         with speed._naive_paths():
-            naive = _time(f, *args, n=n)
-        rows.append((label, naive, _time(f, *args, n=n)))
+            naive = _time(lambda *a: f(*a), *args, n=n)
+        jax.clear_caches()
+        rows.append((label, naive, _time(lambda *a: f(*a), *args, n=n)))
 
     both(f"feature network forward, {s}^2", lambda x: feats(x), img)
     both(f"SWD over the features, value, {s}^2", one, img, tgt, keys[0])
