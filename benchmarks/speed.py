@@ -40,19 +40,9 @@ REALISTIC_HEAD_SCALE = float(os.environ.get("NDAE_BENCH_HEAD_SCALE", "3.0"))  # 
 
 
 def _features(mode: str):
-    import jax.numpy as jnp
-    import numpy as np
+    from ode.features import load_features, vgg19_random
 
-    from ode.features import _VGG19_CFG, FeatureNet, load_features
-
-    if mode == "fallback":
-        return load_features("random")
-    rng, weights, cin = np.random.default_rng(0), [], 3
-    for c in (c for c in _VGG19_CFG if c != "P"):
-        w = rng.normal(0, (2 / (9 * cin)) ** 0.5, (3, 3, cin, c)).astype(np.float32)
-        weights.append((jnp.asarray(w), jnp.zeros((c,), jnp.float32)))
-        cin = c
-    return FeatureNet("vgg19", tuple(weights), {"features": "vgg19-shape (random weights, timing only)"})
+    return load_features("random") if mode == "fallback" else vgg19_random()
 
 
 @contextlib.contextmanager

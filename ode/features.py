@@ -124,6 +124,20 @@ def vgg19_from_state_dict(sd: dict[str, np.ndarray], source: str) -> FeatureNet:
     return FeatureNet("vgg19", tuple(weights), info)
 
 
+def vgg19_random(seed: int = 0, width_divisor: int = 1) -> FeatureNet:
+    """VGG-19's layer structure with seeded random (He-initialised) weights: costs what the pretrained network costs,
+    so benchmarks time VGG-19 without the weights file; ``width_divisor`` shrinks every layer for small tests.
+    Not a texture descriptor (deep random VGGs are poor ones): never used for training."""
+    rng, weights, cin = np.random.default_rng(seed), [], 3
+    for c in (c // width_divisor for c in _VGG19_CFG if c != "P"):
+        w = rng.normal(0, (2 / (9 * cin)) ** 0.5, (3, 3, cin, c)).astype(np.float32)
+        weights.append((jnp.asarray(w), jnp.asarray(rng.normal(0, 0.1, c).astype(np.float32))))
+        cin = c
+    info = {"features": "vgg19-shape (random weights, timing only)", "seed": seed, "width_divisor": width_divisor,
+            "pretrained": False}
+    return FeatureNet("vgg19", tuple(weights), info)
+
+
 def cache_dir() -> Path:
     return Path(os.environ.get("NDAE_CACHE", Path.home() / ".cache" / "ndae"))
 

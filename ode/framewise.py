@@ -20,7 +20,7 @@ from . import __version__
 from .checkpoint import CONFIG, RunError, write_json
 from .exemplar import load_exemplar
 from .features import load_features
-from .losses import LOSSES, range_penalty_l1
+from .projection import RGBVariant
 
 
 def framewise(exemplar_path: str | Path, run_dir: str | Path, size: int = 32, frames: int | None = None,
@@ -37,8 +37,7 @@ def framewise(exemplar_path: str | Path, run_dir: str | Path, size: int = 32, fr
     opt = optax.adam(lr)
     noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
 
-    def loss(x, target_feats, key):
-        return LOSSES[distance](feats(x), target_feats, key) + 100.0 * range_penalty_l1(x)
+    loss = RGBVariant(feats, distance=distance).image_loss  # the RGB training loss, on the image itself
 
     @jax.jit
     def optimise(target: jax.Array, key: jax.Array):

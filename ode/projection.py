@@ -55,8 +55,12 @@ class RGBVariant(eqx.Module):
     def loss(self, phase: str, model: Model, z: Float[Array, "h w c"], target: Float[Array, "s s 3"], key) -> Float[Array, ""]:
         if phase != "global":
             raise ValueError(f"RGB variant has no '{phase}' loss")
-        image = self.appearance(model, z)
-        d = LOSSES[self.distance](self.features(image), self.features(target), key)
+        return self.image_loss(self.appearance(model, z), self.features(target), key)
+
+    def image_loss(self, image: Float[Array, "h w 3"], target_features: list, key) -> Float[Array, ""]:
+        """Texture distance of an image to a target's features + the out-of-range penalty (also the frame-wise
+        baseline's loss, which optimises images directly against fixed target features)."""
+        d = LOSSES[self.distance](self.features(image), target_features, key)
         return d + self.penalty_weight * range_penalty_l1(image)
 
     noise = staticmethod(_noise)

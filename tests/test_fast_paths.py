@@ -15,19 +15,9 @@ import pytest
 
 import ode.features as features_mod
 import ode.losses as losses_mod
-from ode.features import _VGG19_CFG, FeatureNet, random_multiscale
+from ode.features import random_multiscale, vgg19_random
 from ode.layers import _conv_valid
 from ode.sorting import sort_last
-
-
-def _vgg_shaped(seed=0, scale=1):
-    """A VGG-19 of the real layer structure with random weights (channel counts divided by ``scale``)."""
-    rng, weights, cin = np.random.default_rng(seed), [], 3
-    for c in (c // scale for c in _VGG19_CFG if c != "P"):
-        w = rng.normal(0, (2 / (9 * cin)) ** 0.5, (3, 3, cin, c)).astype(np.float32)
-        weights.append((jnp.asarray(w), jnp.asarray(rng.normal(0, 0.1, c).astype(np.float32))))
-        cin = c
-    return FeatureNet("vgg19", tuple(weights), {"features": "test"})
 
 
 @pytest.mark.parametrize("shape", [(7,), (3, 50), (2, 4, 33)])
@@ -73,7 +63,7 @@ def reference_paths(monkeypatch):
 
 @pytest.mark.parametrize("net", ["vgg", "fallback"])
 def test_texture_loss_and_gradient_match_reference(net, reference_paths):
-    feats = _vgg_shaped(scale=8) if net == "vgg" else random_multiscale(0)
+    feats = vgg19_random(width_divisor=8) if net == "vgg" else random_multiscale(0)
     x = jax.random.uniform(jax.random.PRNGKey(0), (32, 32, 3))
     y = jax.random.uniform(jax.random.PRNGKey(1), (32, 32, 3))
     key = jax.random.PRNGKey(2)
