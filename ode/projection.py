@@ -30,8 +30,9 @@ class Model(eqx.Module):
         return self.field(t, z)
 
 
-def _noise(key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
-    return jax.random.normal(key, (size, size, channels))
+def _noise(key: PRNGKeyArray, size: int, channels: int, std: float) -> Float[Array, "s s c"]:
+    """The initial state at t_I: Gaussian noise of standard deviation ``std`` (the paper's is 1)."""
+    return std * jax.random.normal(key, (size, size, channels))
 
 
 class RGBVariant(eqx.Module):
@@ -40,6 +41,7 @@ class RGBVariant(eqx.Module):
     features: FeatureNet | None
     distance: str = eqx.field(static=True, default="swd")
     penalty_weight: float = eqx.field(static=True, default=100.0)
+    noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="rgb")
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
@@ -63,7 +65,8 @@ class RGBVariant(eqx.Module):
         d = LOSSES[self.distance](self.features(image), target_features, key)
         return d + self.penalty_weight * range_penalty_l1(image)
 
-    noise = staticmethod(_noise)
+    def noise(self, key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
+        return _noise(key, size, channels, self.noise_std)
 
 
 def map_channels(brdf: str) -> int:
@@ -89,6 +92,7 @@ class SVBRDFVariant(eqx.Module):
     distance: str = eqx.field(static=True, default="swd")
     penalty_weight: float = eqx.field(static=True, default=100.0)
     height_weight: float = eqx.field(static=True, default=1.0)
+    noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
@@ -161,14 +165,16 @@ class SVBRDFVariant(eqx.Module):
             return self._local_loss(model, z, target, key) + self._penalty(z)
         raise ValueError(f"svBRDF variant has no '{phase}' loss (init, local)")
 
-    noise = staticmethod(_noise)
+    def noise(self, key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
+        return _noise(key, size, channels, self.noise_std)
 
 
 def make_variant(cfg, features: FeatureNet | None):
     """The variant a run config describes (``features`` is only needed to evaluate texture losses)."""
     if cfg.kind == "rgb":
-        return RGBVariant(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight)
+        return RGBVariant(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight, noise_std=cfg.noise_std)
     if cfg.kind == "svbrdf":
         return SVBRDFVariant(features, full=cfg.size, crop=cfg.crop, crops=cfg.crops, brdf=cfg.brdf,
-                             distance=cfg.distance, penalty_weight=cfg.penalty_weight, height_weight=cfg.height_weight)
+                             distance=cfg.distance, penalty_weight=cfg.penalty_weight, height_weight=cfg.height_weight,
+                             noise_std=cfg.noise_std)
     raise ValueError(f"unknown kind '{cfg.kind}' (rgb, svbrdf)")

@@ -33,7 +33,7 @@ from .config import TrainConfig
 from .exemplar import Exemplar, load_exemplar
 from .features import load_features
 from .projection import Model, make_variant
-from .solve import check_solve, solve
+from .solve import check_solve, solve, solve_kinetic
 
 
 class NaNLossError(RuntimeError):
@@ -82,6 +82,10 @@ def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig) -> Call
     @eqx.filter_jit
     def step(variant, phase: str, model: Model, opt_state, z0, t0, t1, target, key):
         def loss_fn(m):
+            if cfg.kinetic:
+                z1, energy, steps, ok = solve_kinetic(m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol,
+                                                      max_steps=cfg.max_steps)
+                return variant.loss(phase, m, z1, target, key) + cfg.kinetic * energy, (z1, steps, ok)
             z1, steps, ok = solve(m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol, max_steps=cfg.max_steps)
             return variant.loss(phase, m, z1, target, key), (z1, steps, ok)
 

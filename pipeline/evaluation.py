@@ -10,6 +10,16 @@ import numpy as np
 
 from .commands import sample_setup
 
+FIGURE_NOTES = {
+    "time_order": "fraction of frames whose colour statistics are closer to the same-time exemplar frame than to "
+                  "the mirrored-time one (goal >= 0.9)",
+    "structure": "fraction of frames with patch score <= 0.5 and gradient-energy ratio in [0.5, 2] (goal >= 0.8)",
+    "first_patch": "patch score of frame 0: 0 = like the exemplar, 1 = like its shuffled pixels (goal <= 0.5)",
+    "first_gradient_ratio": "gradient energy of frame 0 over the exemplar's (goal 0.5-1.5; noise shows as > 1.5)",
+    "change": "statistics change first -> last frame over the exemplar's (goal 0.5-2)",
+    "colour_path": "mean-colour distance to the exemplar over that of frame 0 repeated (goal <= 0.5)",
+}
+
 
 def cmd_synth(a) -> dict | None:
     from scenes.synthetic import MATERIALS, write_dataset
@@ -70,6 +80,7 @@ def cmd_evaluate(a) -> dict:
     from functools import cache
 
     from metrics import non_straightness, realism
+    from metrics.figures import figures
     from ode.checkpoint import write_json
     from ode.exemplar import load_exemplar
     from ode.features import load_features
@@ -94,7 +105,8 @@ def cmd_evaluate(a) -> dict:
         targets = ex.frames[ex.index_at(unit)]
         r = realism(features, frames, targets, seed=a.seed)
         row = {"method": label, "run": str(Path(run).resolve()), "kind": kind, "size": size, "frames": len(frames),
-               "gram": r["gram"], "swd": r["swd"], "non_straightness": non_straightness(features, frames)}
+               "gram": r["gram"], "swd": r["swd"], "non_straightness": non_straightness(features, frames),
+               **figures(frames, ex.frames, seed=a.seed).to_dict()}
         if kind == "svbrdf" and a.relit_gt:
             novel = {}
             for light in NOVEL_LIGHTS:
@@ -113,7 +125,8 @@ def cmd_evaluate(a) -> dict:
     result = {"exemplar": str(Path(a.exemplar).resolve()), "feature_net": features.info, "seed": a.seed,
               "metrics": {"gram": "mean Gram-matrix distance to the exemplar frame at the same time",
                           "swd": "mean sliced Wasserstein distance, same pairing",
-                          "non_straightness": "mean angle (rad) between successive feature-trajectory steps"},
+                          "non_straightness": "mean angle (rad) between successive feature-trajectory steps",
+                          **FIGURE_NOTES},
               "rows": rows}
     write_json(Path(a.out), result)
     _print_table(result)
@@ -121,7 +134,9 @@ def cmd_evaluate(a) -> dict:
 
 
 def _print_table(result: dict) -> None:
-    cols = [("method", "method"), ("gram", "Gram"), ("swd", "SWD"), ("non_straightness", "non-straight."),
+    cols = [("method", "method"), ("time_order", "order"), ("structure", "struct."), ("first_patch", "p0"),
+            ("first_gradient_ratio", "g0"), ("change", "change"), ("colour_path", "colour"),
+            ("gram", "Gram"), ("swd", "SWD"), ("non_straightness", "non-straight."),
             ("gram_novel", "Gram novel"), ("swd_novel", "SWD novel"), ("seconds", "s")]
     fmt = lambda v: "-" if v is None else (f"{v:.4f}" if isinstance(v, float) else str(v))
     table = [[c[1] for c in cols]] + [[fmt(r.get(k)) for k, _ in cols] for r in result["rows"]]

@@ -65,9 +65,12 @@ def test_evaluate_penalises_a_sequence_shuffled_in_time(tmp_path, capsys):
     assert m["feature_net"]["features"] == "random-multiscale-v1" and m["seed"] == 0
     assert shuffled["gram"] > ordered["gram"] and shuffled["swd"] > ordered["swd"]
     assert shuffled["non_straightness"] > ordered["non_straightness"] + 0.2
+    assert ordered["time_order"] >= 0.9 and shuffled["time_order"] < 0.75  # the quality figures (metrics.figures)
+    assert ordered["first_frame_passes"] and ordered["colour_path"] < 0.2 and shuffled["colour_path"] > 0.5
+    assert m["metrics"]["structure"].startswith("fraction of frames")
     assert exemplar["method"] == "exemplar" and exemplar["non_straightness"] > 0
     table = capsys.readouterr().out
-    assert "non-straight." in table and "exemplar" in table and table.count("frame-wise") == 2
+    assert "non-straight." in table and "order" in table and "exemplar" in table and table.count("frame-wise") == 2
 
 
 def test_synth_layout_and_ground_truth_consistency(tmp_path, capsys):

@@ -152,6 +152,8 @@ def test_plugin_brdf_matches_renderer_at_random_directions(variant, n, monkeypat
 
 
 def _chi2(name, params, wi):
+    """Mitsuba's chi-square test of a BSDF's sampling against its pdf. A failing test dumps ``chi2_data.py`` into
+    the working directory: callers run it in a temporary one (``tmp_path`` + ``monkeypatch.chdir``)."""
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     wi = np.asarray(wi, float) / np.linalg.norm(wi)
@@ -179,8 +181,9 @@ def test_sampling_with_a_mapped_normal_passes_chi2():
     assert _chi2("ndae", params, (0.2, 0.1, 0.97))
 
 
-def test_chi2_rejects_a_wrong_pdf():
+def test_chi2_rejects_a_wrong_pdf(tmp_path, monkeypatch):
     _variant_or_skip("llvm_ad_rgb")
+    monkeypatch.chdir(tmp_path)  # the failing test writes its dump here, not into the working tree
     import drjit as dr
 
     base = scenes.bsdf._make_class()
@@ -194,6 +197,7 @@ def test_chi2_rejects_a_wrong_pdf():
     params = {"diffuse": {"type": "rgb", "value": [0.5, 0.5, 0.5]}, "specular": {"type": "rgb", "value": [0.2, 0.2, 0.2]},
               "alpha_u": 0.3, "alpha_v": 0.3}
     assert not _chi2("ndae_wrong_pdf", params, (0, 0, 1))
+    assert "pdf" in (tmp_path / "chi2_data.py").read_text()  # the dump landed in the temporary folder
 
 
 def test_pick_variant_errors():

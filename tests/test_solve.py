@@ -61,3 +61,16 @@ def test_solve_commutes_with_rolls():
     b, _, _ = solve(m, z0, -1.0, 1.0)
     assert float(jnp.abs(b - z0).max()) > 1e-2
     np.testing.assert_allclose(a, jnp.roll(b, (2, 6), (0, 1)), atol=1e-4)
+
+
+def test_kinetic_energy_closed_forms():
+    """Constant velocity c: energy c^2 (t1 - t0). Linear decay dz/dt = -z: mean(z0^2) (1 - e^{-2T}) / 2."""
+    from ode.solve import solve_kinetic
+
+    z0 = jnp.asarray(np.random.default_rng(0).normal(size=(4, 4, 2)), jnp.float32)
+    z1, e, _, ok = solve_kinetic(lambda t, z: jnp.full_like(z, 0.5), z0, 0.0, 2.0, rtol=1e-6, atol=1e-6)
+    assert bool(ok) and float(e) == pytest.approx(0.25 * 2.0, rel=1e-4)
+    np.testing.assert_allclose(z1, z0 + 1.0, atol=1e-4)
+    z1, e, _, ok = solve_kinetic(lambda t, z: -z, z0, 0.0, 1.0, rtol=1e-6, atol=1e-6)
+    assert float(e) == pytest.approx(float(jnp.mean(z0**2)) * (1 - np.exp(-2.0)) / 2, rel=1e-3)
+    np.testing.assert_allclose(z1, z0 * np.exp(-1.0), rtol=1e-3, atol=1e-4)

@@ -145,3 +145,43 @@ def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
         train(spots_gif, tmp_path / "run", tiny_config, progress=False)
     step = counts[0]
     assert step._cached._cache_size() == 1
+
+
+def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
+    """The same first iteration with and without the kinetic-energy penalty: the field starts at dz/dt = 0, so the
+    loss is the same; after a step the penalised run's field moves and its loss includes the energy."""
+    cfg = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 3, 1),))
+    train(spots_gif, tmp_path / "plain", cfg, progress=False)
+    train(spots_gif, tmp_path / "kinetic", dataclasses.replace(cfg, kinetic=10.0), progress=False)
+    plain, kin = ([json.loads(x)["loss"] for x in (tmp_path / r / "log.jsonl").read_text().splitlines()]
+                  for r in ("plain", "kinetic"))
+    assert kin[0] == pytest.approx(plain[0], rel=1e-6)
+    assert kin[1:] != plain[1:]
+    assert json.loads((tmp_path / "kinetic" / "config.json").read_text())["kinetic"] == 10.0
+
+
+def test_warmup_training_cleans_the_first_frame(tmp_path):
+    """A short warm-up-only run (R = 1) on the bundled rusting steel: the first frame starts as the initial noise
+    (the field is zero at initialisation) and must come measurably closer to the smooth steel's gradient energy."""
+    from metrics.figures import looks_like
+    from ode.config import preset
+    from ode.exemplar import load_exemplar
+    from ode.sample import sample_images
+    from ode.unet import UNetConfig
+
+    from conftest import RUSTING_STEEL
+
+    cfg = dataclasses.replace(preset("rgb", "quick"), size=16, unet=UNetConfig(channels=12, widths=(8, 16), attention=False),
+                              phases=(PhaseConfig("global", 40, 1, lr=3e-3),), eval_every=40, checkpoint_every=40,
+                              features="random")
+    target = load_exemplar(RUSTING_STEEL, 16, 99, 0.0, 5.0).frames[0]
+    t0 = np.zeros(1, np.float32)
+
+    def first_frame_ratio(stop):
+        run = tmp_path / f"run{stop}"
+        train(RUSTING_STEEL, run, cfg, progress=False, stop_after=stop)
+        return looks_like(sample_images(load_run(run), 16, t0, seed=3)[0][0], target)[1]
+
+    before, after = first_frame_ratio(1), first_frame_ratio(40)
+    assert before > 2.0  # noise of std 0.5 around grey: far rougher than clean steel
+    assert after < 0.6 * before

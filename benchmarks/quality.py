@@ -1,0 +1,114 @@
+"""Quality per CPU minute: train a preset on each exemplar from scratch, sample, and print the quality figures
+(metrics.figures) with Gram / SWD / non-straightness, solver steps and wall time, next to baselines measured in
+the same run: exemplar frame 0 repeated (static) and, with ``--framewise``, the frame-wise baseline.
+
+    python benchmarks/quality.py EXEMPLAR [EXEMPLAR ...] [--kind rgb|svbrdf] [--preset quick] [--seeds K]
+                                 [--iters N] [--framewise] [--out DIR] [--json]
+
+Frames are sampled at the training size (svBRDF: centre-flash renders at the exemplar size) with as many frames
+as the exemplar has, and paired with the exemplar resized to that size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from metrics import non_straightness, realism  # noqa: E402
+from metrics.figures import figures  # noqa: E402
+from ode.config import preset  # noqa: E402
+from ode.exemplar import load_exemplar  # noqa: E402
+from ode.features import load_features  # noqa: E402
+from ode.sample import frame_times, load_run, sample_images  # noqa: E402
+from ode.train import train  # noqa: E402
+
+COLUMNS = [("time_order", "order"), ("structure", "struct"), ("first_patch", "p0"), ("first_gradient_ratio", "g0"),
+           ("change", "change"), ("colour_path", "colour"), ("gram", "Gram"), ("swd", "SWD"),
+           ("non_straightness", "non-str"), ("solver_steps", "steps"), ("train_s", "train s"),
+           ("steps_per_iter_last", "steps/it")]
+
+
+def scores(features, frames: np.ndarray, exemplar: np.ndarray) -> dict:
+    r = realism(features, frames, exemplar)
+    return {**figures(frames, exemplar).to_dict(), "gram": r["gram"], "swd": r["swd"],
+            "non_straightness": non_straightness(features, frames)}
+
+
+def train_and_score(exemplar: str, kind: str, preset_name: str, seed: int, iters: int | None, out: Path,
+                    features) -> tuple[dict, np.ndarray]:
+    cfg = dataclasses.replace(preset(kind, preset_name), seed=seed)
+    if iters:
+        cfg = cfg.with_iters(iters)
+    run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}_s{seed}"
+    shutil.rmtree(run, ignore_errors=True)
+    tic = time.perf_counter()
+    train(exemplar, run, cfg, progress=False)
+    train_s = time.perf_counter() - tic
+    log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    loaded = load_run(run)
+    n = len(loaded.meta["exemplar_times"])
+    tic = time.perf_counter()
+    frames, steps = sample_images(loaded, cfg.size, frame_times(cfg, n), seed=1)
+    ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end).frames
+    row = {"exemplar": Path(exemplar).stem, "method": f"ndae {kind} {preset_name}", "seed": seed,
+           "iters": len(log), "train_s": round(train_s, 1), "sample_s": round(time.perf_counter() - tic, 1),
+           "solver_steps": steps, "steps_per_iter_last": float(np.median([r["steps"] for r in log[-50:]])),
+           **scores(features, frames, ex)}
+    return row, ex
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("exemplars", nargs="+")
+    p.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
+    p.add_argument("--preset", default="quick")
+    p.add_argument("--seeds", type=int, default=1, help="train seeds 0..K-1 of each exemplar")
+    p.add_argument("--iters", type=int, help="override the preset's iteration count")
+    p.add_argument("--framewise", action="store_true", help="also the frame-wise baseline (slow: ~10 min at 32^2)")
+    p.add_argument("--out", default="/tmp/ndae_quality")
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args()
+    features = load_features("auto", seed=0, quiet=True)  # one fixed feature net for every row
+    rows = []
+    for exemplar in a.exemplars:
+        ex = None
+        for seed in range(a.seeds):
+            row, ex = train_and_score(exemplar, a.kind, a.preset, seed, a.iters, Path(a.out), features)
+            rows.append(row)
+            print(json.dumps(row), file=sys.stderr, flush=True)
+        name = Path(exemplar).stem
+        rows.append({"exemplar": name, "method": "static (frame 0 repeated)",
+                     **scores(features, np.repeat(ex[:1], len(ex), axis=0), ex)})
+        if a.framewise:
+            from ode.framewise import framewise, load_framewise
+
+            folder = Path(a.out) / f"{name}_framewise"
+            shutil.rmtree(folder, ignore_errors=True)
+            info = framewise(exemplar, folder, size=ex.shape[1], frames=len(ex), progress=False)
+            rows.append({"exemplar": name, "method": "frame-wise", "train_s": info["seconds"],
+                         **scores(features, load_framewise(folder)[1], ex)})
+    if a.json:
+        print(json.dumps(rows, indent=2))
+        return
+    print(f"features: {features.info['features']}")
+    fmt = lambda v: "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
+    table = [["exemplar", "method", "seed"] + [c[1] for c in COLUMNS]]
+    table += [[r["exemplar"], r["method"], fmt(r.get("seed"))] + [fmt(r.get(k)) for k, _ in COLUMNS] for r in rows]
+    widths = [max(len(t[i]) for t in table) for i in range(len(table[0]))]
+    for i, t in enumerate(table):
+        print(" | ".join(c.ljust(w) for c, w in zip(t, widths)))
+        if i == 0:
+            print("-|-".join("-" * w for w in widths))
+
+
+if __name__ == "__main__":
+    main()
