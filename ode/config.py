@@ -125,7 +125,7 @@ _RGB_PAPER = TrainConfig(
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER, preset="quick", size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
-    phases=(PhaseConfig("global", 200, 1, lr=3e-3), PhaseConfig("global", 800, 6, lr=1e-3)),
+    phases=(PhaseConfig("global", 200, 1, lr=3e-3), PhaseConfig("global", 1600, 6, lr=1e-3)),
     lr=3e-3, lr_min=2.5e-4, eval_every=100, checkpoint_every=50, plateau_patience=200, features="auto",
     noise_std=0.5,
 )

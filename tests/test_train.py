@@ -161,27 +161,23 @@ def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
 
 
 def test_warmup_training_cleans_the_first_frame(tmp_path):
-    """A short warm-up-only run (R = 1) on the bundled rusting steel: the first frame starts as the initial noise
-    (the field is zero at initialisation) and must come measurably closer to the smooth steel's gradient energy."""
+    """A short warm-up-only run (R = 1) of the quick network on the bundled rusting steel at 16^2: the first frame
+    starts as the initial noise (the field is zero at initialisation) and comes measurably closer to the smooth
+    steel's gradient energy."""
     from metrics.figures import looks_like
     from ode.config import preset
     from ode.exemplar import load_exemplar
     from ode.sample import sample_images
-    from ode.unet import UNetConfig
 
     from conftest import RUSTING_STEEL
 
-    cfg = dataclasses.replace(preset("rgb", "quick"), size=16, unet=UNetConfig(channels=12, widths=(8, 16), attention=False),
-                              phases=(PhaseConfig("global", 40, 1, lr=3e-3),), eval_every=40, checkpoint_every=40,
-                              features="random")
+    cfg = dataclasses.replace(preset("rgb", "quick"), size=16, phases=(PhaseConfig("global", 60, 1, lr=3e-3),),
+                              eval_every=60, checkpoint_every=60, features="random")
     target = load_exemplar(RUSTING_STEEL, 16, 99, 0.0, 5.0).frames[0]
-    t0 = np.zeros(1, np.float32)
-
-    def first_frame_ratio(stop):
-        run = tmp_path / f"run{stop}"
-        train(RUSTING_STEEL, run, cfg, progress=False, stop_after=stop)
-        return looks_like(sample_images(load_run(run), 16, t0, seed=3)[0][0], target)[1]
-
-    before, after = first_frame_ratio(1), first_frame_ratio(40)
-    assert before > 2.0  # noise of std 0.5 around grey: far rougher than clean steel
+    train(RUSTING_STEEL, tmp_path / "run", cfg, progress=False)
+    loaded = load_run(tmp_path / "run")
+    noise = loaded.variant.noise(jax.random.PRNGKey(3), 16, cfg.unet.channels)  # what the untrained field returns
+    before = looks_like(np.clip(np.asarray(loaded.variant.appearance(loaded.model, noise)), 0, 1), target)[1]
+    after = looks_like(sample_images(loaded, 16, np.zeros(1, np.float32), seed=3)[0][0], target)[1]
+    assert before > 4.0  # noise of std 0.5 around grey: far rougher than clean steel
     assert after < 0.6 * before
