@@ -119,9 +119,11 @@ _RGB_PAPER = TrainConfig(
     eval_every=500, checkpoint_every=1000, plateau_patience=2500,
 )
 
-# quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The warm-up, the slowest part to learn,
-# is trained alone first (R = 1: every iteration from fresh noise to t_S) at a higher learning rate; then Alg. 1 with
-# R = 6 at a lower one, halving on plateaus. Measured on 2 cores: about 0.6 s per iteration, 10 minutes in all.
+# quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The warm-up is trained alone first
+# (R = 1: every iteration from fresh noise to t_S) at a higher learning rate, then Alg. 1 with R = 6 at a lower one,
+# halving on plateaus. Noise of std 0.5 at t_I starts the image mostly inside [0, 1], so the warm-up learns to
+# denoise instead of spending its first hundred iterations on the range penalty, and the field stays soft (about 9
+# solver steps per Alg. 1 segment). Measured on 2 cores: about 10 minutes in all.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER, preset="quick", size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),

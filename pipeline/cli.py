@@ -17,8 +17,9 @@ from .commands import intensity, sample_setup, write_sequence
 BUNDLED = {"rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
            "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp"}
 
-# the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF)
-DEMO_TRAIN_BUDGET_S = {"rgb": 11 * 60, "svbrdf": 16 * 60}
+# the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF); the
+# quick RGB preset trains in about 10 min on 2 cores
+DEMO_TRAIN_BUDGET_S = {"rgb": 13 * 60, "svbrdf": 16 * 60}
 
 
 def _positive(v: str) -> int:
@@ -283,12 +284,15 @@ def cmd_demo(a) -> dict:
         images, steps = sample_images(loaded, size, times, seed=1)
         sample_dir = out / "sample"
         write_png_sequence(images, sample_dir / "frames")
-        ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
-        both = side_by_side(ex.frames[ex.index_at(times)], images)
+        # the exemplar at the training size, shown twice as large: the same texture scale as the synthesis, which
+        # covers four times the area (the exemplar resized to 64^2 would show its features at twice the scale)
+        ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end)
+        ex_frames = np.repeat(np.repeat(ex.frames[ex.index_at(times)], 2, axis=1), 2, axis=2)
+        both = side_by_side(ex_frames, images)
         up = max(1, 256 // size)
         mp4, gif = write_mp4(both, out / "side_by_side.mp4", upscale=up), write_gif(both, out / "side_by_side.gif", upscale=up)
         _save_png(np.tile(images[-1], (2, 2, 1)), out / "tiled_last_frame.png", up)
-        _save_png(_strip([ex.frames[ex.index_at(times)], images], picks), out / "strip.png", 2)
+        _save_png(_strip([ex_frames, images], picks), out / "strip.png", 2)
         summary.update(sample_size=size, solver_steps=steps, sample_frames=str(sample_dir / "frames"),
                        side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), tiled=str(out / "tiled_last_frame.png"),
                        strip=str(out / "strip.png"))
