@@ -152,7 +152,7 @@ _SVBRDF_QUICK = dataclasses.replace(
     unet=UNetConfig(channels=18, widths=(16, 32), attention=False),
     phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("init", 120, 2, lr=5e-4),
             PhaseConfig("local", 560, 6, fresh_optimizer=True, lr=5e-4)),
-    lr=2e-3, lr_min=1e-4, eval_every=50, checkpoint_every=25, plateau_patience=200,
+    lr=2e-3, lr_min=1e-4, eval_every=50, checkpoint_every=25, plateau_patience=200, noise_std=0.5,
 )
 
 
