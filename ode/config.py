@@ -46,7 +46,8 @@ class TrainConfig:
     max_steps: int = 512  # solver step budget per training solve; exceeding it is a "stiff ODE" error
     noise_std: float = 1.0  # standard deviation of the initial noise at t_I (the paper's: 1)
     kinetic: float = 0.0  # weight of the kinetic-energy penalty (ode.solve.solve_kinetic); 0 = the paper's loss
-    features: str = "auto"  # "auto" | "vgg19" | "random"
+    features: str = "auto"  # "auto" (VGG-19 if its file is there, else the fallback) | "vgg19" | "random" | "pca"
+    fallback_features: str = "random"  # "random" | "pca" (ode.features.exemplar_pca): what "auto" uses without VGG-19
     seed: int = 0
     # svBRDF only: the ODE runs at crop size; each iteration averages ``crops`` random crops (local loss) or pixel
     # shuffles (init loss) of the size x size exemplar frame
@@ -129,7 +130,7 @@ _RGB_QUICK = dataclasses.replace(
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
     phases=(PhaseConfig("global", 200, 1, lr=3e-3), PhaseConfig("global", 1600, 6, lr=1e-3)),
     lr=3e-3, lr_min=2.5e-4, eval_every=100, checkpoint_every=50, plateau_patience=200, features="auto",
-    noise_std=0.5,
+    noise_std=0.5, fallback_features="pca",
 )
 
 # svBRDF (METHOD.md): 256^2 flash-lit frames, ODE at 128^2 crops, 20k init iterations (R = 2) then 40k local-crop

@@ -8,7 +8,10 @@ the features are the input image plus the last ReLU of each of the 5 blocks. Wei
 ``vgg19-dcbb9e9d.pth``, read without torch (``torch_weights``), checked against the SHA-256 prefix in its name and
 cached as ``.npz``.
 
-Random fallback (``random-multiscale-v1``), used offline when that file is absent: a single layer of random,
+Exemplar-PCA fallback (``exemplar-pca-v1``, the quick presets' choice when that file is absent): whitened principal
+components of the exemplar's own 5x5 patches on the same pyramid (:func:`exemplar_pca`).
+
+Random fallback (``random-multiscale-v1``, the paper presets' choice when that file is absent): a single layer of random,
 zero-mean 5x5 filters (norm 10) applied to every level of an image pyramid, ReLU. Random *shallow multi-scale*
 filters are known to be good texture descriptors (Ustyuzhaninov et al., ICLR 2017) whereas a deep random VGG is not;
 a pyramid gives the receptive fields of large filters (5, 10, 20, 40, ... px) at the cost of small ones.
@@ -106,6 +109,40 @@ def random_multiscale(seed: int = 0, filters: int = 64, kernel: int = 5, min_siz
     info = {"features": FALLBACK_NAME, "seed": seed, "filters": filters, "kernel": kernel, "min_size": min_size,
             "gain": gain, "pretrained": False}
     return FeatureNet("pyramid", ((jnp.asarray(w), jnp.asarray(b)),), info)
+
+
+def exemplar_pca(frames: Float[np.ndarray, "n s s 3"], components: int = 32, kernel: int = 5, min_size: int = 8,
+                 gain: float = 0.5, patches: int = 20000, seed: int = 0) -> FeatureNet:
+    """An offline fallback built from the exemplar's own 5x5 patches (``exemplar-pca-v1``): the principal components
+    of its patches over every frame and pyramid level, whitened (each component's response has std ``gain`` on the
+    exemplar, with a floor of 1e-3 of the largest variance), both signs through the ReLU (2 x ``components``
+    filters). The low-variance components are the directions the exemplar hardly uses: per-pixel or colour noise
+    excites them strongly, so the loss sees it, where random filters mostly see the exemplar's dominant structure."""
+    rng = np.random.default_rng(seed)
+    levels, x = [], np.asarray(frames, np.float32) - 0.5
+    while min(x.shape[1:3]) >= max(min_size, kernel):
+        levels.append(x)
+        n, h, w, c = x.shape
+        x = x[:, : h // 2 * 2, : w // 2 * 2].reshape(n, h // 2, 2, w // 2, 2, c).mean(axis=(2, 4))
+    if not levels:
+        raise ValueError(f"exemplar frames of {frames.shape[1]} px are too small for {kernel}x{kernel} patches")
+    rows = []
+    for lv in levels:  # the same number of patches from every level (coarse levels set the large-scale statistics)
+        n, h, w, _ = lv.shape
+        f, i, j = (rng.integers(0, m, patches // len(levels)) for m in (n, h - kernel + 1, w - kernel + 1))
+        idx = np.arange(kernel)
+        rows.append(lv[f[:, None, None], (i[:, None] + idx)[:, :, None], (j[:, None] + idx)[:, None, :]])
+    p = np.concatenate(rows).reshape(-1, kernel * kernel * 3).astype(np.float64)
+    mean = p.mean(axis=0)
+    var, vecs = np.linalg.eigh(np.cov(p, rowvar=False))
+    order = np.argsort(var)[::-1][:components]
+    var, vecs = var[order], vecs[:, order]
+    w = vecs * (gain / np.sqrt(np.maximum(var, 1e-3 * var[0])))  # (k*k*3, components)
+    w = np.concatenate([w, -w], axis=1).reshape(kernel, kernel, 3, -1)  # patch layout (ky, kx, c)
+    b = -np.tensordot(mean.reshape(kernel, kernel, 3), w, axes=3)
+    info = {"features": "exemplar-pca-v1", "components": components, "kernel": kernel, "min_size": min_size,
+            "gain": gain, "patches": len(p), "seed": seed, "pretrained": False}
+    return FeatureNet("pyramid", ((jnp.asarray(w, jnp.float32), jnp.asarray(b, jnp.float32)),), info)
 
 
 def vgg19_from_state_dict(sd: dict[str, np.ndarray], source: str) -> FeatureNet:
@@ -207,11 +244,18 @@ def load_vgg19(path: Path) -> FeatureNet:
     return net
 
 
-def load_features(prefer: str = "auto", seed: int = 0, quiet: bool = False) -> FeatureNet:
-    """``auto``: VGG-19 if its file is found or can be downloaded, else the random fallback (with a loud warning).
-    ``vgg19``: VGG-19 or an error. ``random``: the fallback."""
-    if prefer == "random":
-        return random_multiscale(seed)
+FALLBACKS = ("random", "pca")
+
+
+def load_features(prefer: str = "auto", seed: int = 0, quiet: bool = False, fallback: str = "random",
+                  exemplar: Float[np.ndarray, "n s s 3"] | None = None) -> FeatureNet:
+    """``auto``: VGG-19 if its file is found or can be downloaded, else the ``fallback`` (with a loud warning):
+    ``random`` (:func:`random_multiscale`) or ``pca`` (:func:`exemplar_pca` of ``exemplar``'s frames).
+    ``vgg19``: VGG-19 or an error. ``random`` / ``pca``: that fallback."""
+    if fallback not in FALLBACKS:
+        raise ValueError(f"unknown fallback features '{fallback}' ({', '.join(FALLBACKS)})")
+    if prefer in FALLBACKS:
+        return _fallback(prefer, seed, exemplar)
     path = find_vgg19_file()
     if path is None and os.environ.get("NDAE_OFFLINE", "") not in ("1", "true", "yes"):
         try:
@@ -226,10 +270,20 @@ def load_features(prefer: str = "auto", seed: int = 0, quiet: bool = False) -> F
         return load_vgg19(path)
     if prefer == "vgg19":
         raise WeightsError(f"{VGG19_FILE}: not found (set NDAE_VGG19 or put it in {cache_dir()})")
+    net = _fallback(fallback, seed, exemplar)
     if not quiet:
-        msg = (f"WARNING: pretrained VGG-19 ({VGG19_FILE}) unavailable; using the seeded random multi-scale "
-               f"fallback features '{FALLBACK_NAME}'. Results and metrics are labelled accordingly. "
+        what = {"random": "seeded random multi-scale", "pca": "exemplar-PCA multi-scale"}[fallback]
+        msg = (f"WARNING: pretrained VGG-19 ({VGG19_FILE}) unavailable; using the {what} fallback features "
+               f"'{net.info['features']}'. Results and metrics are labelled accordingly. "
                f"Put the file in {cache_dir()} or set NDAE_VGG19 to use VGG-19.")
         warnings.warn(msg, stacklevel=2)
         print("\n" + "!" * 78 + "\n" + msg + "\n" + "!" * 78, file=sys.stderr)
-    return random_multiscale(seed)
+    return net
+
+
+def _fallback(name: str, seed: int, exemplar) -> FeatureNet:
+    if name == "random":
+        return random_multiscale(seed)
+    if exemplar is None:
+        raise ValueError("the 'pca' features are built from the exemplar's frames; none were given")
+    return exemplar_pca(exemplar, seed=seed)

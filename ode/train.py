@@ -163,7 +163,7 @@ def train(
 
     cfg.check()
     exemplar: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
-    features = load_features(cfg.features, seed=cfg.seed)
+    features = load_features(cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames)
     variant = make_variant(cfg, features)
     opt = make_optimizer(cfg.lr)
     like = state_template(variant, cfg, opt)

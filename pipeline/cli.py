@@ -43,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "continue up to this many)")
     t.add_argument("--size", type=_positive, help="training resolution (default: the preset's)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--features", choices=["auto", "vgg19", "random"], help="feature network (default: the preset's)")
+    t.add_argument("--features", choices=["auto", "vgg19", "random", "pca"],
+                   help="feature network (default: the preset's; pca: built from the exemplar's patches)")
     t.add_argument("--brdf", choices=["anisotropic", "isotropic"], help="svBRDF model (default: anisotropic)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint, "
                    "with its saved config")

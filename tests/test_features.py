@@ -163,3 +163,57 @@ def test_fallback_features_synthesise_texture_structure():
     assert lt / 2 <= lo <= lt * 2, (lt, lo)
     # colour statistics follow as well
     np.testing.assert_allclose(out.mean(axis=(0, 1)), np.asarray(target).mean(axis=(0, 1)), atol=0.05)
+
+
+def _steel(size=32):
+    from ode.exemplar import load_exemplar
+
+    return load_exemplar(RUSTING_STEEL, size, 100, 0.0, 5.0).frames
+
+
+def test_exemplar_pca_is_whitened_seeded_and_shaped():
+    frames = _steel()
+    a, b = F.exemplar_pca(frames), F.exemplar_pca(frames)
+    np.testing.assert_array_equal(a.weights[0][0], b.weights[0][0])
+    assert a.info["features"] == "exemplar-pca-v1" and not a.info["pretrained"]
+    assert [f.shape for f in a(jnp.asarray(frames[0]))] == [(32, 32, 3), (32, 32, 64), (16, 16, 64), (8, 8, 64)]
+    # on the exemplar's own full-resolution patches every kept component responds with std ~ gain (whitened), and
+    # the two signs of each component are mirror images
+    w, bias = (np.asarray(x, np.float64) for x in a.weights[0])
+    win = np.lib.stride_tricks.sliding_window_view(frames - 0.5, (5, 5), axis=(1, 2))  # (n, h', w', 3, 5, 5)
+    patches = np.moveaxis(win, 3, -1).reshape(-1, 75)  # patch layout (ky, kx, c), as the filters
+    resp = patches @ w.reshape(75, -1) + bias
+    stds = resp[:, :32].std(axis=0)
+    assert np.all(stds < 0.5 * 1.6) and np.median(stds) == pytest.approx(0.5, rel=0.35)
+    np.testing.assert_allclose(resp[:, :32], -resp[:, 32:], atol=1e-9)
+    assert abs(resp[:, :32].mean()) < 0.05  # centred on the exemplar's mean patch
+
+
+def test_exemplar_pca_sees_per_pixel_noise_better_than_random_filters():
+    """Relative to the exemplar's own change over time (frame 0 vs frame 50), per-pixel noise of std 0.05 on frame 0
+    costs the SWD several times more under the exemplar-PCA features than under the random ones."""
+    from ode.losses import sliced_wasserstein
+
+    frames = _steel()
+    clean = jnp.asarray(frames[0])
+    noisy = jnp.clip(clean + 0.05 * jax.random.normal(jax.random.PRNGKey(0), clean.shape), 0, 1)
+    later = jnp.asarray(frames[50])
+
+    def ratio(net):
+        d = lambda x: np.mean([float(sliced_wasserstein(net(x), net(clean), jax.random.PRNGKey(k))) for k in range(4)])
+        return d(noisy) / d(later)
+
+    assert ratio(F.exemplar_pca(frames)) > 1.5 * ratio(F.random_multiscale(0))
+
+
+def test_load_features_fallback_choice(monkeypatch):
+    monkeypatch.setenv("NDAE_OFFLINE", "1")
+    monkeypatch.setattr(F, "find_vgg19_file", lambda: None)
+    frames = _steel(16)
+    with pytest.warns(UserWarning, match="exemplar-PCA"):
+        assert F.load_features("auto", fallback="pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
+    assert F.load_features("pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
+    with pytest.raises(ValueError, match="built from the exemplar"):
+        F.load_features("pca")
+    with pytest.raises(ValueError, match="unknown fallback"):
+        F.load_features("auto", fallback="sobel")
