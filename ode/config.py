@@ -142,17 +142,14 @@ _SVBRDF_PAPER = TrainConfig(
     crop=128, crops=36, eval_every=500, checkpoint_every=1000, plateau_patience=2500,
 )
 
-# quick: sized so that train + sample fit 20 minutes on 2 CPU cores (README): 64^2 frames, 32^2 crops, 4 crops or
-# shuffles, widths 16/32. Measured on copper: the init loss teaches the field a strong pull towards the target
-# (about 12 solver steps per time unit at learning rates 5e-4 to 1e-3; 200-270 steps for t = 0..10 at 1e-3 after a
-# 3e-3 start), so the generation part of an iteration dominates. The warm-up is trained alone first (R = 1, cheap)
-# but briefly: 250 such iterations at 3e-3 denoise t_S better but make the whole field stiffer still (30-45 steps
-# per time unit), which leaves too little of the 20 minutes for the local phase.
+# quick: sized for 2 CPU cores: 64^2 frames, 32^2 crops, 4 crops or shuffles, widths 16/32. Noise of std 0.5 at t_I
+# (the maps start mostly in range, as for RGB) keeps the field soft: on copper 10 solver steps per local-phase
+# iteration and 50 per trajectory t_I..t_E, 1,800 iterations in about 9 minutes (README, "Quality figures").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_PAPER, preset="quick", size=64, crop=32, crops=4,
     unet=UNetConfig(channels=18, widths=(16, 32), attention=False),
-    phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("init", 120, 2, lr=5e-4),
-            PhaseConfig("local", 560, 6, fresh_optimizer=True, lr=5e-4)),
+    phases=(PhaseConfig("init", 240, 1, lr=2e-3), PhaseConfig("init", 160, 2, lr=5e-4),
+            PhaseConfig("local", 1400, 6, fresh_optimizer=True, lr=5e-4)),
     lr=2e-3, lr_min=1e-4, eval_every=50, checkpoint_every=25, plateau_patience=200, noise_std=0.5,
 )
 
