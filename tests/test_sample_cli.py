@@ -116,7 +116,7 @@ def test_demo_end_to_end_small(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--iters", "6", "--size", "16"]) == 0
     summary = json.loads((out / "demo.json").read_text())
-    assert summary["sample_size"] == 32 and summary["features"] == "random-multiscale-v1"
+    assert summary["sample_size"] == 32 and summary["features"] == "exemplar-pca-v1"  # the quick fallback
     frames = sorted((out / "sample" / "frames").glob("*.png"))
     assert len(frames) == 99 and Image.open(frames[0]).size == (32, 32)  # as many frames as the exemplar
     video = read_video_frames(out / "side_by_side.mp4")
