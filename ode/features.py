@@ -8,11 +8,11 @@ the features are the input image plus the last ReLU of each of the 5 blocks. Wei
 ``vgg19-dcbb9e9d.pth``, read without torch (``torch_weights``), checked against the SHA-256 prefix in its name and
 cached as ``.npz``.
 
-Exemplar-PCA fallback (``exemplar-pca-v1``, the quick presets' choice when that file is absent): whitened principal
-components of the exemplar's own 5x5 patches on the same pyramid (:func:`exemplar_pca`).
+Exemplar-PCA fallback (``exemplar-pca-v1``, the quick RGB preset's choice when that file is absent): whitened
+principal components of the exemplar's own 5x5 patches on the same pyramid (:func:`exemplar_pca`).
 
-Random fallback (``random-multiscale-v1``, the paper presets' choice when that file is absent): a single layer of random,
-zero-mean 5x5 filters (norm 10) applied to every level of an image pyramid, ReLU. Random *shallow multi-scale*
+Random fallback (``random-multiscale-v1``, the other presets' choice when that file is absent): a single layer of
+random, zero-mean 5x5 filters (norm 10) applied to every level of an image pyramid, ReLU. Random *shallow multi-scale*
 filters are known to be good texture descriptors (Ustyuzhaninov et al., ICLR 2017) whereas a deep random VGG is not;
 a pyramid gives the receptive fields of large filters (5, 10, 20, 40, ... px) at the cost of small ones.
 """
