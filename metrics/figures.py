@@ -114,8 +114,10 @@ def time_order(frames: Frames, exemplar: Frames) -> float:
     keep = np.flatnonzero(np.abs(u - 0.5) >= TIME_ORDER_MARGIN)
     if len(keep) == 0:
         raise ValueError(f"time order needs frames away from the middle of the sequence, got {n}")
-    wins = [np.abs(colour_stats(frames[i]) - colour_stats(same[i])).sum()
-            < np.abs(colour_stats(frames[i]) - colour_stats(mirrored[i])).sum() for i in keep]
+    wins = []
+    for i in keep:
+        s = colour_stats(frames[i])
+        wins.append(np.abs(s - colour_stats(same[i])).sum() < np.abs(s - colour_stats(mirrored[i])).sum())
     return float(np.mean(wins))
 
 
@@ -125,16 +127,21 @@ def looks_like(frame: Image, exemplar: Image, seed: int = 0) -> tuple[float, flo
     return patch_score(frame, exemplar, seed), gradient_energy(frame) / max(ge, 1e-8)
 
 
-def structure(frames: Frames, exemplar: Frames, seed: int = 0) -> float:
-    """Fraction of up to 25 evenly spaced frames with patch score <= 0.5 and gradient ratio in [1/2, 2]."""
+def _looks_like_picks(frames: Frames, exemplar: Frames, seed: int) -> dict[int, tuple[float, float]]:
+    """:func:`looks_like` of up to 25 evenly spaced frames (frame 0 always among them), by frame index."""
     paired = paired_exemplar(exemplar, len(frames))
     picks = np.unique(np.linspace(0, len(frames) - 1, min(STRUCTURE_FRAMES, len(frames))).round().astype(int))
+    return {int(i): looks_like(frames[i], paired[i], seed) for i in picks}
+
+
+def _structure_fraction(scores: dict[int, tuple[float, float]]) -> float:
     lo, hi = STRUCTURE_GRADIENT
-    ok = []
-    for i in picks:
-        p, g = looks_like(frames[i], paired[i], seed)
-        ok.append(p <= PATCH_PASS and lo <= g <= hi)
-    return float(np.mean(ok))
+    return float(np.mean([p <= PATCH_PASS and lo <= g <= hi for p, g in scores.values()]))
+
+
+def structure(frames: Frames, exemplar: Frames, seed: int = 0) -> float:
+    """Fraction of up to 25 evenly spaced frames with patch score <= 0.5 and gradient ratio in [1/2, 2]."""
+    return _structure_fraction(_looks_like_picks(frames, exemplar, seed))
 
 
 def change(frames: Frames, exemplar: Frames) -> float:
@@ -159,6 +166,21 @@ def figures(frames: Frames, exemplar: Frames, seed: int = 0) -> Figures:
         raise ValueError(f"frames of shape {frames.shape[1:]} but exemplar frames of shape {exemplar.shape[1:]}")
     if len(frames) < 2 or len(exemplar) < 2:
         raise ValueError(f"figures need at least 2 frames each, got {len(frames)} and {len(exemplar)}")
-    p0, g0 = looks_like(frames[0], exemplar[0], seed)
-    return Figures(time_order(frames, exemplar), structure(frames, exemplar, seed), p0, g0,
+    scores = _looks_like_picks(frames, exemplar, seed)  # frame 0 pairs with exemplar frame 0: the first-frame test
+    p0, g0 = scores[0]
+    return Figures(time_order(frames, exemplar), _structure_fraction(scores), p0, g0,
                    change(frames, exemplar), colour_path(frames, exemplar))
+
+
+DESCRIPTIONS = {
+    "time_order": "fraction of frames whose colour statistics are closer to the same-time exemplar frame than to "
+                  "the mirrored-time one (goal >= 0.9)",
+    "structure": f"fraction of frames with patch score <= {PATCH_PASS} and gradient-energy ratio in "
+                 f"[{STRUCTURE_GRADIENT[0]}, {STRUCTURE_GRADIENT[1]}] (goal >= 0.8)",
+    "first_patch": f"patch score of frame 0: 0 = like the exemplar, 1 = like its shuffled pixels "
+                   f"(goal <= {PATCH_PASS})",
+    "first_gradient_ratio": f"gradient energy of frame 0 over the exemplar's (goal {FIRST_FRAME_GRADIENT[0]}-"
+                            f"{FIRST_FRAME_GRADIENT[1]}; noise shows as > {FIRST_FRAME_GRADIENT[1]})",
+    "change": "statistics change first -> last frame over the exemplar's (goal 0.5-2)",
+    "colour_path": "mean-colour distance to the exemplar over that of frame 0 repeated (goal <= 0.5)",
+}

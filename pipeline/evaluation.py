@@ -10,16 +10,6 @@ import numpy as np
 
 from .commands import sample_setup
 
-FIGURE_NOTES = {
-    "time_order": "fraction of frames whose colour statistics are closer to the same-time exemplar frame than to "
-                  "the mirrored-time one (goal >= 0.9)",
-    "structure": "fraction of frames with patch score <= 0.5 and gradient-energy ratio in [0.5, 2] (goal >= 0.8)",
-    "first_patch": "patch score of frame 0: 0 = like the exemplar, 1 = like its shuffled pixels (goal <= 0.5)",
-    "first_gradient_ratio": "gradient energy of frame 0 over the exemplar's (goal 0.5-1.5; noise shows as > 1.5)",
-    "change": "statistics change first -> last frame over the exemplar's (goal 0.5-2)",
-    "colour_path": "mean-colour distance to the exemplar over that of frame 0 repeated (goal <= 0.5)",
-}
-
 
 def cmd_synth(a) -> dict | None:
     from scenes.synthetic import MATERIALS, write_dataset
@@ -80,7 +70,7 @@ def cmd_evaluate(a) -> dict:
     from functools import cache
 
     from metrics import non_straightness, realism
-    from metrics.figures import figures
+    from metrics.figures import DESCRIPTIONS, figures
     from ode.checkpoint import write_json
     from ode.exemplar import load_exemplar
     from ode.features import load_features
@@ -126,7 +116,7 @@ def cmd_evaluate(a) -> dict:
               "metrics": {"gram": "mean Gram-matrix distance to the exemplar frame at the same time",
                           "swd": "mean sliced Wasserstein distance, same pairing",
                           "non_straightness": "mean angle (rad) between successive feature-trajectory steps",
-                          **FIGURE_NOTES},
+                          **DESCRIPTIONS},
               "rows": rows}
     write_json(Path(a.out), result)
     _print_table(result)

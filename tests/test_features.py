@@ -191,7 +191,7 @@ def test_exemplar_pca_is_whitened_seeded_and_shaped():
 
 def test_exemplar_pca_sees_per_pixel_noise_better_than_random_filters():
     """Relative to the exemplar's own change over time (frame 0 vs frame 50), per-pixel noise of std 0.05 on frame 0
-    costs the SWD several times more under the exemplar-PCA features than under the random ones."""
+    costs the SWD at least 1.5x more under the exemplar-PCA features than under the random ones (measured: 2x)."""
     from ode.losses import sliced_wasserstein
 
     frames = _steel()
