@@ -71,7 +71,8 @@ def main() -> None:
     p.add_argument("exemplars", nargs="+")
     p.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     p.add_argument("--preset", default="quick")
-    p.add_argument("--seeds", type=int, default=1, help="train seeds 0..K-1 of each exemplar")
+    p.add_argument("--seeds", type=int, default=1, choices=range(1, 101), metavar="K",
+                   help="train seeds 0..K-1 of each exemplar (1-100)")
     p.add_argument("--iters", type=int, help="override the preset's iteration count")
     p.add_argument("--framewise", action="store_true", help="also the frame-wise baseline (slow: ~10 min at 32^2)")
     p.add_argument("--out", default="/tmp/ndae_quality")

@@ -215,5 +215,7 @@ def test_load_features_fallback_choice(monkeypatch):
     assert F.load_features("pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
     with pytest.raises(ValueError, match="built from the exemplar"):
         F.load_features("pca")
+    with pytest.raises(ValueError, match="too small for 5x5 patches"):
+        F.exemplar_pca(np.zeros((2, 4, 4, 3), np.float32))
     with pytest.raises(ValueError, match="unknown fallback"):
         F.load_features("auto", fallback="sobel")
