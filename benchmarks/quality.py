@@ -30,6 +30,7 @@ from ode.exemplar import load_exemplar  # noqa: E402
 from ode.features import load_features  # noqa: E402
 from ode.sample import frame_times, load_run, sample_images  # noqa: E402
 from ode.train import train  # noqa: E402
+from pipeline.cli import _positive  # noqa: E402
 
 COLUMNS = [("time_order", "order"), ("structure", "struct"), ("first_patch", "p0"), ("first_gradient_ratio", "g0"),
            ("change", "change"), ("colour_path", "colour"), ("gram", "Gram"), ("swd", "SWD"),
@@ -71,8 +72,7 @@ def main() -> None:
     p.add_argument("exemplars", nargs="+")
     p.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     p.add_argument("--preset", default="quick")
-    p.add_argument("--seeds", type=int, default=1, choices=range(1, 101), metavar="K",
-                   help="train seeds 0..K-1 of each exemplar (1-100)")
+    p.add_argument("--seeds", type=_positive, default=1, metavar="K", help="train seeds 0..K-1 of each exemplar")
     p.add_argument("--iters", type=int, help="override the preset's iteration count")
     p.add_argument("--framewise", action="store_true", help="also the frame-wise baseline (slow: ~10 min at 32^2)")
     p.add_argument("--out", default="/tmp/ndae_quality")
