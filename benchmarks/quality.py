@@ -90,11 +90,13 @@ def main() -> None:
         rows.append({"exemplar": name, "method": "static (frame 0 repeated)",
                      **scores(features, np.repeat(ex[:1], len(ex), axis=0), ex)})
         if a.framewise:
+            from export.outdir import OutputFolder
             from ode.framewise import framewise, load_framewise
 
             folder = Path(a.out) / f"{name}_framewise"
             shutil.rmtree(folder, ignore_errors=True)
-            info = framewise(exemplar, folder, size=ex.shape[1], frames=len(ex), progress=False)
+            with OutputFolder.open(folder, "baseline") as out:
+                info = framewise(exemplar, out, size=ex.shape[1], frames=len(ex), progress=False)
             rows.append({"exemplar": name, "method": "frame-wise", "train_s": info["seconds"],
                          **scores(features, load_framewise(folder)[1], ex)})
     if a.json:

@@ -11,8 +11,9 @@ Every failure is an :class:`ExportError` whose message is one line naming the fi
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from jaxtyping import Float
@@ -49,10 +50,14 @@ def write_frame(path: str | Path, maps: dict[str, np.ndarray], half: bool = Fals
         for k, c in enumerate(names):
             channels[f"{layer}.{c}"] = np.ascontiguousarray(a[..., k].astype(dtype))
     path = Path(path)
-    tmp = path.with_suffix(".exr.tmp")
-    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, channels) as f:
-        f.write(str(tmp))
-    tmp.replace(path)  # a reader never sees half a file
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, channels) as f:
+            f.write(str(tmp))
+        tmp.replace(path)  # a reader never sees half a file
+    except Exception as e:  # OpenEXR raises a bare RuntimeError for an unwritable folder or a full disk
+        tmp.unlink(missing_ok=True)
+        raise ExportError(f"{path}: cannot write the EXR ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
     return path
 
 
@@ -80,7 +85,7 @@ def read_frame(path: str | Path) -> dict[str, Float[np.ndarray, "s s k"]]:
 
 def write_manifest(folder: Path, manifest: dict[str, Any]) -> Path:
     path = Path(folder) / MANIFEST
-    tmp = path.with_suffix(".json.tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **manifest}, indent=2) + "\n")
     tmp.replace(path)
     return path
@@ -92,28 +97,42 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     path = folder / MANIFEST
     if not path.is_file():
         raise ExportError(f"{path}: missing; not an ndae export folder (make one with `ndae export RUN --out DIR`)")
+    from ode.checkpoint import loads_strict
+
     try:
-        m = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ExportError(f"{path}: unreadable manifest ({e})") from None
+        m = loads_strict(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ExportError(f"{path}: unreadable manifest ({str(e).splitlines()[0]})") from None
     if not isinstance(m, dict) or m.get("format") != FORMAT:
         raise ExportError(f"{path}: not an ndae svBRDF export manifest (format {m.get('format') if isinstance(m, dict) else None!r})")
     version = m.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION:
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise ExportError(f"{path}: no valid 'format_version' (found {version!r}); not a manifest ndae wrote")
+    if version > FORMAT_VERSION:
         raise ExportError(f"{path}: format version {version} is newer than this ndae reads ({FORMAT_VERSION}); upgrade ndae")
-    for fr in m.get("frames", []):
+    frames = m.get("frames")
+    if not isinstance(frames, list) or not frames:
+        raise ExportError(f"{path}: 'frames' must be a non-empty list")
+    for i, fr in enumerate(frames):
+        if not (isinstance(fr, dict) and isinstance(fr.get("file"), str) and fr["file"]
+                and isinstance(fr.get("time"), (int, float)) and not isinstance(fr.get("time"), bool)):
+            raise ExportError(f"{path}: frames[{i}] must have a 'file' name and a 'time' number")
         if not (folder / fr["file"]).is_file():
             raise ExportError(f"{folder / fr['file']}: missing EXR frame listed in {MANIFEST}")
+    for key in ("size", "light_intensity"):
+        v = m.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < float("inf"):
+            raise ExportError(f"{path}: '{key}' must be a positive number, got {v!r}")
     return m
 
 
-def write_png_maps(folder: Path, index: int, maps: dict[str, np.ndarray], bits: int = 8) -> list[Path]:
-    """PNG map set of one frame for tools that want those: ``{layer}_NNNN.png`` in ``folder``. Colours are the
+def write_png_maps(path_of: Callable[[str], Path], index: int, maps: dict[str, np.ndarray], bits: int = 8) -> list[Path]:
+    """PNG map set of one frame for tools that want those: ``{layer}_NNNN.png`` at ``path_of(name)`` (e.g. an
+    output folder's claimed paths). Colours are the
     linear values quantised (no gamma: they are BRDF parameters), the normal is stored as n * 0.5 + 0.5,
     the height min-max normalised over the frame (its range is written in the manifest)."""
     from PIL import Image
 
-    folder.mkdir(parents=True, exist_ok=True)
     top = 255 if bits == 8 else 65535
     h = maps["height"]
     layers = {
@@ -124,7 +143,7 @@ def write_png_maps(folder: Path, index: int, maps: dict[str, np.ndarray], bits: 
     paths = []
     for name, a in layers.items():
         q = np.round(np.clip(a, 0.0, 1.0) * top)
-        p = folder / f"{name}_{index:04d}.png"
+        p = path_of(f"{name}_{index:04d}.png")
         if bits == 8:
             Image.fromarray(q.astype(np.uint8)).save(p)
         else:  # Pillow cannot write 16-bit RGB PNGs; pypng can (and grey ones alike)

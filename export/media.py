@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 from jaxtyping import Float
@@ -13,21 +14,17 @@ def to_uint8(images: Float[np.ndarray, "... 3"]) -> np.ndarray:
     return (np.clip(np.asarray(images, np.float32), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
-def write_png_sequence(images: Float[np.ndarray, "n h w 3"], folder: str | Path, prefix: str = "frame") -> list[Path]:
-    """Numbered PNGs ``prefix_0000.png`` ... in ``folder`` (created). Frames of an earlier, longer sequence with the
-    same prefix are removed, so the folder always holds exactly one sequence."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    for old in folder.glob(f"{prefix}_*.png"):
-        suffix = old.stem[len(prefix) + 1 :]
-        if suffix.isdigit() and int(suffix) >= len(images):
-            old.unlink()
-    paths = []
-    for i, img in enumerate(to_uint8(images)):
-        p = folder / f"{prefix}_{i:04d}.png"
+def write_png_sequence(images: Float[np.ndarray, "n h w 3"], paths: Sequence[str | Path]) -> list[Path]:
+    """One PNG per frame, at ``paths`` (e.g. claimed from an :class:`export.outdir.OutputFolder`)."""
+    if len(paths) != len(images):
+        raise ValueError(f"{len(images)} frames for {len(paths)} file names")
+    out = []
+    for img, p in zip(to_uint8(images), paths):
+        p = Path(p)
+        p.parent.mkdir(parents=True, exist_ok=True)
         Image.fromarray(img).save(p)
-        paths.append(p)
-    return paths
+        out.append(p)
+    return out
 
 
 def _even(images: np.ndarray) -> np.ndarray:
@@ -37,17 +34,28 @@ def _even(images: np.ndarray) -> np.ndarray:
 
 
 def write_mp4(images: Float[np.ndarray, "n h w 3"], path: str | Path, fps: float = 20.0, upscale: int = 1) -> Path:
-    """H.264 MP4 (yuv420p, plays everywhere) through imageio-ffmpeg's bundled ffmpeg. ``upscale`` repeats pixels
-    (nearest) so that small textures are not blurred by the video codec."""
-    import imageio.v3 as iio
+    """H.264 MP4 (yuv420p, plays everywhere) through imageio-ffmpeg's bundled ffmpeg, fed raw frames on stdin.
+    ``upscale`` repeats pixels (nearest) so that small textures are not blurred by the video codec.
 
-    frames = to_uint8(images)
-    if upscale > 1:
-        frames = frames.repeat(upscale, axis=1).repeat(upscale, axis=2)
+    ffmpeg is started with ``start_new_session`` (so Ctrl-C reaches only ndae, which stops cleanly) and no
+    ``preexec_fn``: Python code run between fork and exec in a multithreaded process (JAX's) can deadlock, which is
+    what imageio's own writer does and JAX warns about."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    frames = _even(to_uint8(images).repeat(upscale, axis=1).repeat(upscale, axis=2) if upscale > 1 else to_uint8(images))
+    n, h, w, _ = frames.shape
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, _even(frames), plugin="FFMPEG", fps=fps, codec="libx264", quality=8, macro_block_size=1,
-                pixelformat="yuv420p")
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+           "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-", "-an", "-c:v", "libx264", "-pix_fmt", "yuv420p",
+           "-crf", "17", "-preset", "medium", str(path)]
+    proc = subprocess.run(cmd, input=np.ascontiguousarray(frames).tobytes(), stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE, start_new_session=True, check=False)
+    if proc.returncode != 0:
+        detail = proc.stderr.decode(errors="replace").strip().splitlines()
+        raise OSError(f"{path}: ffmpeg could not write the video ({detail[-1] if detail else proc.returncode})")
     return path
 
 
@@ -77,7 +85,22 @@ def side_by_side(left: np.ndarray, right: np.ndarray, gap: int = 4) -> np.ndarra
 
 
 def read_video_frames(path: str | Path) -> np.ndarray:
-    """Frames of an MP4/GIF as uint8 (N, H, W, 3); used by tests and checks."""
-    import imageio.v3 as iio
+    """Frames of an MP4/GIF as uint8 (N, H, W, 3); used by tests and checks. GIFs through Pillow, videos through the
+    bundled ffmpeg started as :func:`write_mp4` starts it (no Python code between fork and exec)."""
+    import re
+    import subprocess
 
-    return np.stack([np.asarray(f)[..., :3] for f in iio.imiter(Path(path))])
+    import imageio_ffmpeg
+    from PIL import ImageSequence
+
+    path = Path(path)
+    if path.suffix.lower() == ".gif":
+        with Image.open(path) as im:
+            return np.stack([np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)])
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
+    proc = subprocess.run(cmd, capture_output=True, start_new_session=True, check=False)
+    size = re.search(rb"Video: .*?, (\d+)x(\d+)", proc.stderr)
+    if proc.returncode != 0 or size is None:
+        raise OSError(f"{path}: ffmpeg could not read the video")
+    w, h = int(size.group(1)), int(size.group(2))
+    return np.frombuffer(proc.stdout, np.uint8).reshape(-1, h, w, 3)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import struct
 from pathlib import Path
@@ -27,12 +28,87 @@ class RunError(ValueError):
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Write through a temporary file unique to this process (``NAME.PID.tmp``), then rename over ``path``."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def remove_stale_temporaries(run: Path) -> list[Path]:
+    """Temporary files a crashed writer left in a run folder (``*.tmp``: ours only, never other files). Call it
+    while holding the run's lock, so no live writer's file is removed."""
+    gone = []
+    for p in Path(run).glob("*.tmp"):
+        if p.is_file() and p.name.split(".")[0] in ("checkpoint", "config", "log"):
+            p.unlink()
+            gone.append(p)
+    return gone
+
+
+class RunLock:
+    """An exclusive lock on a run folder for training: ``train.lock`` holds the PID and host, and an ``flock`` on it
+    lasts as long as the process, so the lock of a killed trainer is free again at once (its file is then taken
+    over, with a message). A second trainer on the same folder stops with a one-line :class:`RunError`."""
+
+    NAME = "train.lock"
+
+    def __init__(self, run: Path):
+        self.path = Path(run) / self.NAME
+        self.fd: int | None = None
+
+    def __enter__(self) -> "RunLock":
+        import fcntl
+        import socket
+        import sys
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = _read_holder(fd)
+                os.close(fd)
+                raise RunError(f"{self.path.parent}: another trainer is using this run ({holder}); wait for it or "
+                               f"stop it") from None
+            try:  # the file we locked may have been removed by a trainer that just finished: lock the new one
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        old = _read_holder(fd)
+        if old:
+            print(f"ndae: taking over the stale lock of a trainer that is gone ({old})", file=sys.stderr)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname()}).encode(), 0)
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            try:
+                self.path.unlink()
+            except FileNotFoundError:
+                pass
+            os.close(self.fd)  # closing releases the flock
+            self.fd = None
+
+
+def _read_holder(fd: int) -> str:
+    try:
+        h = json.loads(os.pread(fd, 4096, 0) or b"null")
+        return f"PID {h['pid']} on {h['host']}"
+    except (OSError, ValueError, TypeError, KeyError):
+        return ""
 
 
 def save_checkpoint(path: Path, header: dict[str, Any], tree: Any) -> None:
@@ -79,9 +155,13 @@ def read_config(run: Path) -> dict[str, Any]:
     if not p.is_file():
         raise RunError(f"{run}: not a run folder (no {CONFIG})")
     try:
-        return json.loads(p.read_text())
+        return loads_strict(p.read_text())
+    except UnicodeDecodeError:
+        raise RunError(f"{p}: not valid JSON (not UTF-8 text)") from None
     except json.JSONDecodeError as e:
         raise RunError(f"{p}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    except ValueError as e:
+        raise RunError(f"{p}: {e}") from None
 
 
 def check_kind(run: Path, kind: str) -> dict[str, Any]:
@@ -92,19 +172,43 @@ def check_kind(run: Path, kind: str) -> dict[str, Any]:
     return saved
 
 
+def loads_strict(text: str) -> Any:
+    """JSON as the standard defines it: NaN and Infinity (which Python's reader accepts) are refused."""
+    def refuse(name: str):
+        raise ValueError(f"non-finite number {name} (not valid JSON)")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(Path(path), (json.dumps(obj, indent=2) + "\n").encode())
+    """Valid JSON, atomically: a NaN or infinite number (an undefined metric) is written as null."""
+    atomic_write_bytes(Path(path), (json.dumps(_finite(obj), indent=2, allow_nan=False) + "\n").encode())
 
 
 def truncate_log(path: Path, upto_iter: int) -> None:
-    """Keep only log lines of iterations before ``upto_iter`` (used on resume)."""
+    """Drop log lines of iterations at or past ``upto_iter`` (those after the checkpoint a run resumes from), and
+    unreadable ones (a line cut by a crash). The file is rewritten, atomically, only when there is something to
+    drop; otherwise training appends to it as it is."""
     if not path.is_file():
         return
+    lines = path.read_text().splitlines()
     keep = []
-    for line in path.read_text().splitlines():
+    for line in lines:
         try:
             if json.loads(line).get("iter", -1) < upto_iter:
                 keep.append(line)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, AttributeError):
             continue
+    if len(keep) == len(lines) and path.read_bytes().endswith(b"\n") or not lines:
+        return
     atomic_write_bytes(path, ("\n".join(keep) + "\n").encode() if keep else b"")

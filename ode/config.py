@@ -7,9 +7,57 @@ it trained with.
 from __future__ import annotations
 
 import dataclasses
+import math
+import types
+import typing
 from typing import Any
 
 from .unet import UNetConfig
+
+
+class ConfigError(ValueError):
+    """A config value that is missing, of the wrong type or not finite; the message names the field."""
+
+
+def from_plain(cls: type, d: Any, prefix: str = "") -> Any:
+    """The dataclass ``cls`` from plain JSON data, every field checked against its annotation."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"'{prefix.rstrip('.') or cls.__name__}' must be an object, got {type(d).__name__}")
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name in d:
+            values[f.name] = _typed(hints[f.name], d[f.name], prefix + f.name)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"missing field '{prefix + f.name}'")
+    return cls(**values)
+
+
+def _typed(tp: Any, v: Any, name: str) -> Any:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        return from_plain(tp, v, name + ".")
+    if origin in (typing.Union, types.UnionType):
+        if v is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _typed(inner, v, name)
+    if origin is tuple:
+        if not isinstance(v, (list, tuple)):
+            raise ConfigError(f"field '{name}' must be a list, got {v!r}")
+        return tuple(_typed(args[0], x, f"{name}[{i}]") for i, x in enumerate(v))
+    if tp is bool and isinstance(v, bool):
+        return v
+    if tp is int and isinstance(v, int) and not isinstance(v, bool):
+        return v
+    if tp is float and isinstance(v, (int, float)) and not isinstance(v, bool):
+        if not math.isfinite(v):
+            raise ConfigError(f"field '{name}' must be a finite number, got {v!r}")
+        return float(v)
+    if tp is str and isinstance(v, str):
+        return v
+    kind = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(tp, str(tp))
+    raise ConfigError(f"field '{name}' must be {kind}, got {v!r}"[:200])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,16 +114,20 @@ class TrainConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
-        d = dict(d)
-        d["unet"] = UNetConfig.from_dict(d["unet"])
-        d["phases"] = tuple(PhaseConfig(**p) for p in d["phases"])
-        fields = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in fields})
+    def from_dict(cls, d: Any) -> "TrainConfig":
+        """A config read back from JSON, each field checked against its type (:class:`ConfigError` names the
+        field); keys that are not fields (a run's metadata) are ignored."""
+        return from_plain(cls, d)
 
     def check(self) -> None:
         """One-line ValueErrors for sizes the network or the crop loss cannot use."""
         m = self.unet.multiple
+        if self.kind not in ("rgb", "svbrdf"):
+            raise ValueError(f"kind '{self.kind}' is not rgb or svbrdf")
+        if self.size <= 0 or self.frames <= 0 or any(p.iters <= 0 or p.refresh < 1 for p in self.phases):
+            raise ValueError("size, frames and every phase's iterations and refresh rate must be positive")
+        if not self.t_warmup < self.t_start < self.t_end:
+            raise ValueError(f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}")
         if self.kind == "svbrdf":
             from .projection import map_channels
 

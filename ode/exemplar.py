@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -141,6 +142,9 @@ def _read_timestamps(path: Path, n: int) -> np.ndarray:
     except (ValueError, OSError) as e:
         raise ExemplarError(f"{path}: timestamps must be one number per line ({e})") from None
     ts = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(ts)):
+        bad = values[int(np.argmin(np.isfinite(ts)))]
+        raise ExemplarError(f"{path}: timestamps must be finite numbers (found {bad})")
     if len(ts) != n:
         raise ExemplarError(f"{path}: has {len(ts)} timestamps for {n} frames")
     if np.any(np.diff(ts) <= 0):
@@ -206,6 +210,9 @@ def load_exemplar(path: str | os.PathLike, size: int, n_frames: int, t_start: fl
     for f, name in zip(frames, names):
         if f.shape != shape0:
             raise ExemplarError(f"{name}: frame size {f.shape[1]}x{f.shape[0]} differs from the first frame's {shape0[1]}x{shape0[0]}")
+    if min(shape0[:2]) < size:
+        print(f"ndae: warning: {path}: frames of {shape0[1]}x{shape0[0]} are smaller than the size {size}; they are "
+              f"upscaled, so the texture comes out blurred", file=sys.stderr)
     raw_t = stamps if stamps is not None else np.arange(len(frames), dtype=np.float64)
     keep = resample_indices(len(frames), n_frames)
     raw_t = raw_t[keep]

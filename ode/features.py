@@ -23,7 +23,6 @@ import hashlib
 import os
 import sys
 import urllib.request
-import warnings
 from pathlib import Path
 
 import equinox as eqx
@@ -276,7 +275,6 @@ def load_features(prefer: str = "auto", seed: int = 0, quiet: bool = False, fall
         msg = (f"WARNING: pretrained VGG-19 ({VGG19_FILE}) unavailable; using the {what} fallback features "
                f"'{net.info['features']}'. Results and metrics are labelled accordingly. "
                f"Put the file in {cache_dir()} or set NDAE_VGG19 to use VGG-19.")
-        warnings.warn(msg, stacklevel=2)
         print("\n" + "!" * 78 + "\n" + msg + "\n" + "!" * 78, file=sys.stderr)
     return net
 

@@ -23,15 +23,15 @@ from .features import load_features
 from .projection import RGBVariant
 
 
-def framewise(exemplar_path: str | Path, run_dir: str | Path, size: int = 32, frames: int | None = None,
+def framewise(exemplar_path: str | Path, out, size: int = 32, frames: int | None = None,
               iters: int = 200, lr: float = 0.02, features: str = "auto", distance: str = "swd", seed: int = 0,
               progress: bool = True) -> dict:
+    """The frame-wise baseline into the output folder ``out`` (an :class:`export.outdir.OutputFolder`)."""
     from export.media import write_png_sequence
     from tqdm import tqdm
 
-    run = Path(run_dir)
-    if (run / CONFIG).exists():
-        raise RunError(f"{run}: already holds a run; choose another --out")
+    if (out.root / CONFIG).exists():
+        raise RunError(f"{out.root}: already holds a run; choose another --out")
     ex = load_exemplar(exemplar_path, size, frames or 100, 0.0, 1.0)  # at most 100 frames, as the presets
     feats = load_features(features, seed=seed)
     opt = optax.adam(lr)
@@ -53,19 +53,19 @@ def framewise(exemplar_path: str | Path, run_dir: str | Path, size: int = 32, fr
         (x, _), values = jax.lax.scan(body, (noise, opt.init(noise)), jax.random.split(key, iters))
         return x, values[-1]
 
-    out, losses = [], []
+    result, losses = [], []
     tic = time.perf_counter()
     for i in tqdm(range(len(ex.frames)), desc="framewise", unit="frame", disable=not progress, dynamic_ncols=True):
         x, value = optimise(jnp.asarray(ex.frames[i]), jax.random.PRNGKey(seed + 1))
-        out.append(np.clip(np.asarray(x), 0.0, 1.0))
+        result.append(np.clip(np.asarray(x), 0.0, 1.0))
         losses.append(float(value))
     seconds = time.perf_counter() - tic
-    write_png_sequence(np.stack(out), run / "frames")
-    info = {"kind": "framewise", "exemplar": str(Path(exemplar_path).resolve()), "size": size, "frames": len(out),
+    write_png_sequence(np.stack(result), out.sequence("frames", len(result)))
+    info = {"kind": "framewise", "exemplar": str(Path(exemplar_path).resolve()), "size": size, "frames": len(result),
             "iters_per_frame": iters, "lr": lr, "distance": distance, "seed": seed, "feature_net": feats.info,
             "exemplar_times": ex.times.tolist(), "final_losses": losses, "seconds": round(seconds, 2),
             "ndae_version": __version__}
-    write_json(run / CONFIG, info)
+    write_json(out.path(CONFIG), info)
     return info
 
 

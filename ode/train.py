@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -26,12 +27,13 @@ import optax
 
 from . import __version__
 from .checkpoint import (
-    CHECKPOINT, CONFIG, LOG, RunError, check_kind, checkpoint_iteration, load_checkpoint, save_checkpoint, truncate_log,
-    write_json,
+    CHECKPOINT, CONFIG, LOG, RunError, RunLock, check_kind, checkpoint_iteration, load_checkpoint,
+    remove_stale_temporaries, save_checkpoint, truncate_log, write_json,
 )
 from .config import TrainConfig
 from .exemplar import Exemplar, load_exemplar
 from .features import load_features
+from .memory import check_fits, train_bytes
 from .projection import Model, make_variant
 from .solve import check_solve, solve, solve_kinetic
 
@@ -152,115 +154,132 @@ def train(
 
     run = Path(run_dir)
     ckpt_path = run / CHECKPOINT
+    if run.exists() and not run.is_dir():
+        raise RunError(f"--out {run}: is a file, not a run folder")
     if resume:
         saved = check_kind(run, cfg.kind)
-        cfg = TrainConfig.from_dict(saved)  # a resumed run keeps its own config ...
+        try:
+            cfg = TrainConfig.from_dict(saved)  # a resumed run keeps its own config ...
+        except ValueError as e:
+            raise RunError(f"{run / CONFIG}: not an ndae run config ({e})") from None
         if extend_to:
             cfg = cfg.extended_to(extend_to)  # ... lengthened on request
-        exemplar_path = saved.get("exemplar", exemplar_path)
+        saved_exemplar = saved.get("exemplar")
+        if saved_exemplar is not None:
+            if exemplar_path is not None and Path(exemplar_path).resolve() != Path(saved_exemplar):
+                print(f"ndae: --resume trains on the run's own exemplar {saved_exemplar} (from {CONFIG}), not "
+                      f"{exemplar_path}", file=sys.stderr)
+            if not Path(saved_exemplar).exists():
+                raise RunError(f"{saved_exemplar}: the run's exemplar (path from {run / CONFIG}) no longer exists; "
+                               f"move it back, or edit 'exemplar' in {CONFIG}")
+            exemplar_path = saved_exemplar
     elif (run / CONFIG).exists():
         raise RunError(f"{run}: already holds a run; pass --resume to continue it or choose another --out")
+    elif run.is_dir() and any(run.iterdir()):
+        raise RunError(f"--out {run}: is not empty and holds no ndae run; choose a new or empty folder")
 
     cfg.check()
+    check_fits(train_bytes(cfg), f"training at {cfg.size}x{cfg.size}", lambda s: train_bytes(cfg, s), cfg.unet.multiple)
     exemplar: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
     features = load_features(cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames)
     variant = make_variant(cfg, features)
     opt = make_optimizer(cfg.lr)
     like = state_template(variant, cfg, opt)
     run.mkdir(parents=True, exist_ok=True)
+    with RunLock(run):  # one trainer per run folder
+        remove_stale_temporaries(run)
 
-    header: dict[str, Any] = {"iter": 0, "lr": cfg.lr, "plateau_best": math.inf, "plateau_iter": 0, "t0": cfg.t_warmup}
-    state = like
-    if resume and ckpt_path.exists():
-        header, state = load_checkpoint(ckpt_path, like)
-        truncate_log(run / LOG, header["iter"])
-    elif resume:
-        truncate_log(run / LOG, 0)
-    meta = {
-        **cfg.to_dict(), "exemplar": str(Path(exemplar_path).resolve()), "feature_net": features.info,
-        "ndae_version": __version__, "exemplar_times": exemplar.times.tolist(),
-    }
-    write_json(run / CONFIG, meta)
+        header: dict[str, Any] = {"iter": 0, "lr": cfg.lr, "plateau_best": math.inf, "plateau_iter": 0, "t0": cfg.t_warmup}
+        state = like
+        if resume and ckpt_path.exists():
+            header, state = load_checkpoint(ckpt_path, like)
+            truncate_log(run / LOG, header["iter"])
+        elif resume:
+            truncate_log(run / LOG, 0)
+        meta = {
+            **cfg.to_dict(), "exemplar": str(Path(exemplar_path).resolve()), "feature_net": features.info,
+            "ndae_version": __version__, "exemplar_times": exemplar.times.tolist(),
+        }
+        write_json(run / CONFIG, meta)
 
-    model, opt_state, z = state["model"], state["opt_state"], state["z"]
-    start, t0 = int(header["iter"]), float(header["t0"])
-    plateau = Plateau(float(header["lr"]), float(header["plateau_best"]), int(header["plateau_iter"]))
-    opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
+        model, opt_state, z = state["model"], state["opt_state"], state["z"]
+        start, t0 = int(header["iter"]), float(header["t0"])
+        plateau = Plateau(float(header["lr"]), float(header["plateau_best"]), int(header["plateau_iter"]))
+        opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
 
-    step_fn, eval_fn = make_train_step(opt, cfg), make_eval(cfg)
-    frames = exemplar.frames  # numpy: indexing a device array with a new Python int would compile each time
-    base_key = jax.random.PRNGKey(cfg.seed)
-    eval_times = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
-    eval_targets = frames[exemplar.index_at(eval_times)]
-    ode_size = like["z"].shape[0]
-    total = cfg.iters
-    end = total if stop_after is None else min(total, stop_after)
-    bounds = np.cumsum([0] + [p.iters for p in cfg.phases])
+        step_fn, eval_fn = make_train_step(opt, cfg), make_eval(cfg)
+        frames = exemplar.frames  # numpy: indexing a device array with a new Python int would compile each time
+        base_key = jax.random.PRNGKey(cfg.seed)
+        eval_times = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
+        eval_targets = frames[exemplar.index_at(eval_times)]
+        ode_size = like["z"].shape[0]
+        total = cfg.iters
+        end = total if stop_after is None else min(total, stop_after)
+        bounds = np.cumsum([0] + [p.iters for p in cfg.phases])
 
-    def checkpoint(it):
-        h = {"iter": it, "lr": plateau.lr, "plateau_best": plateau.best, "plateau_iter": plateau.best_iter, "t0": t0}
-        save_checkpoint(ckpt_path, h, {"model": model, "opt_state": opt_state, "z": z})
+        def checkpoint(it):
+            h = {"iter": it, "lr": plateau.lr, "plateau_best": plateau.best, "plateau_iter": plateau.best_iter, "t0": t0}
+            save_checkpoint(ckpt_path, h, {"model": model, "opt_state": opt_state, "z": z})
 
-    started = time.perf_counter()
-    bar = tqdm(total=total, initial=start, disable=not progress, desc=f"train {cfg.kind}", unit="it", dynamic_ncols=True)
-    losses: list[float] = []
-    with open(run / LOG, "a") as log:
-        for i in range(start, end):
-            phase_idx = int(np.searchsorted(bounds, i, side="right") - 1)
-            phase = cfg.phases[phase_idx]
-            local = i - bounds[phase_idx]
-            if local == 0 and phase.fresh_optimizer:
-                opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
-            if local == 0 and (phase.lr is not None or phase.fresh_optimizer):
-                plateau = Plateau(plateau.lr if phase.lr is None else phase.lr, best_iter=i)  # a new loss: new best
-            if local == 0:
-                opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
-            k = local % phase.refresh
-            key = jax.random.fold_in(base_key, i)
-            nkey, tkey, lkey = jax.random.split(key, 3)
-            if k == 0:
-                z = variant.noise(nkey, ode_size, cfg.unet.channels)
-                t0 = cfg.t_warmup
-            t1 = supervision_time(cfg, k, phase.refresh, float(jax.random.uniform(tkey)))
-            target = frames[int(exemplar.index_at(t1))]
-            tic = time.perf_counter()
-            new_model, new_opt, loss, z1, steps, ok = step_fn(
-                variant, phase.loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1), target, lkey
-            )
-            loss = float(loss)
-            check_solve(ok, steps, cfg.max_steps, t0, t1)
-            if not math.isfinite(loss):
-                bar.close()
-                raise NaNLossError(
-                    f"{run}: loss became {loss} at iteration {i} (t={t1:.3f}); stopped, the last good checkpoint "
-                    f"({ckpt_path.name}, iteration {checkpoint_iteration(ckpt_path)}) is untouched"
-                )
-            seconds = time.perf_counter() - tic
-            rec = {"iter": i, "loss": loss, "steps": int(steps), "lr": plateau.lr, "seconds": round(seconds, 4),
-                   "phase": phase.loss, "t0": round(t0, 4), "t1": round(t1, 4)}
-            model, opt_state, z, t0 = new_model, new_opt, z1, t1
-            losses.append(loss)
-            if (i + 1) % cfg.eval_every == 0 or i + 1 == total:
-                ev_loss, images, ev_steps, ev_ok = eval_fn(
-                    variant, phase.loss, model, variant.noise(jax.random.PRNGKey(cfg.seed + 7919), ode_size, cfg.unet.channels),
-                    jnp.asarray(eval_times), eval_targets, jax.random.PRNGKey(cfg.seed + 1),
-                )
-                check_solve(ev_ok, ev_steps, 4 * cfg.max_steps, cfg.t_warmup, cfg.t_end)
-                rec["eval_loss"], rec["eval_steps"] = float(ev_loss), int(ev_steps)
-                if plateau.update(float(ev_loss), i + 1, cfg.plateau_patience, cfg.lr_min):
+        started = time.perf_counter()
+        bar = tqdm(total=total, initial=start, disable=not progress, desc=f"train {cfg.kind}", unit="it", dynamic_ncols=True)
+        losses: list[float] = []
+        with open(run / LOG, "a") as log:
+            for i in range(start, end):
+                phase_idx = int(np.searchsorted(bounds, i, side="right") - 1)
+                phase = cfg.phases[phase_idx]
+                local = i - bounds[phase_idx]
+                if local == 0 and phase.fresh_optimizer:
+                    opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
+                if local == 0 and (phase.lr is not None or phase.fresh_optimizer):
+                    plateau = Plateau(plateau.lr if phase.lr is None else phase.lr, best_iter=i)  # a new loss: new best
+                if local == 0:
                     opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
-                _preview(np.asarray(images), run / "previews" / f"iter_{i + 1:06d}.png")
-            log.write(json.dumps(rec) + "\n")
-            log.flush()
-            bar.set_postfix(loss=f"{loss:.4g}", steps=int(steps), lr=f"{plateau.lr:.2g}", refresh=False)
-            bar.update(1)
-            out_of_time = time_budget is not None and time.perf_counter() - started > time_budget
-            if (i + 1) % cfg.checkpoint_every == 0 or i + 1 == end or out_of_time:
-                checkpoint(i + 1)
-            if out_of_time:
-                end = i + 1
-                break
-    bar.close()
-    return {"run": str(run), "iters_done": end, "iters_total": total, "final_loss": losses[-1] if losses else None,
-            "features": features.info["features"]}
-
+                k = local % phase.refresh
+                key = jax.random.fold_in(base_key, i)
+                nkey, tkey, lkey = jax.random.split(key, 3)
+                if k == 0:
+                    z = variant.noise(nkey, ode_size, cfg.unet.channels)
+                    t0 = cfg.t_warmup
+                t1 = supervision_time(cfg, k, phase.refresh, float(jax.random.uniform(tkey)))
+                target = frames[int(exemplar.index_at(t1))]
+                tic = time.perf_counter()
+                new_model, new_opt, loss, z1, steps, ok = step_fn(
+                    variant, phase.loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1), target, lkey
+                )
+                loss = float(loss)
+                check_solve(ok, steps, cfg.max_steps, t0, t1)
+                if not math.isfinite(loss):
+                    bar.close()
+                    raise NaNLossError(
+                        f"{run}: loss became {loss} at iteration {i} (t={t1:.3f}); stopped, the last good checkpoint "
+                        f"({ckpt_path.name}, iteration {checkpoint_iteration(ckpt_path)}) is untouched"
+                    )
+                seconds = time.perf_counter() - tic
+                rec = {"iter": i, "loss": loss, "steps": int(steps), "lr": plateau.lr, "seconds": round(seconds, 4),
+                       "phase": phase.loss, "t0": round(t0, 4), "t1": round(t1, 4)}
+                model, opt_state, z, t0 = new_model, new_opt, z1, t1
+                losses.append(loss)
+                if (i + 1) % cfg.eval_every == 0 or i + 1 == total:
+                    ev_loss, images, ev_steps, ev_ok = eval_fn(
+                        variant, phase.loss, model, variant.noise(jax.random.PRNGKey(cfg.seed + 7919), ode_size, cfg.unet.channels),
+                        jnp.asarray(eval_times), eval_targets, jax.random.PRNGKey(cfg.seed + 1),
+                    )
+                    check_solve(ev_ok, ev_steps, 4 * cfg.max_steps, cfg.t_warmup, cfg.t_end)
+                    rec["eval_loss"], rec["eval_steps"] = float(ev_loss), int(ev_steps)
+                    if plateau.update(float(ev_loss), i + 1, cfg.plateau_patience, cfg.lr_min):
+                        opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
+                    _preview(np.asarray(images), run / "previews" / f"iter_{i + 1:06d}.png")
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+                bar.set_postfix(loss=f"{loss:.4g}", steps=int(steps), lr=f"{plateau.lr:.2g}", refresh=False)
+                bar.update(1)
+                out_of_time = time_budget is not None and time.perf_counter() - started > time_budget
+                if (i + 1) % cfg.checkpoint_every == 0 or i + 1 == end or out_of_time:
+                    checkpoint(i + 1)
+                if out_of_time:
+                    end = i + 1
+                    break
+        bar.close()
+        return {"run": str(run), "iters_done": end, "iters_total": total, "final_loss": losses[-1] if losses else None,
+                "features": features.info["features"]}

@@ -32,10 +32,6 @@ class UNetConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
-    @classmethod
-    def from_dict(cls, d: dict) -> "UNetConfig":
-        return cls(**{**d, "widths": tuple(d["widths"])})
-
 
 class ConvBlock(eqx.Module):
     """conv -> GroupNorm -> AdaGN x*(1+scale)+shift (zero-initialised) -> Swish (or Sigmoid)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -29,10 +30,35 @@ def _positive(v: str) -> int:
     return n
 
 
+def _seed(v: str) -> int:
+    n = int(v)
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be zero or a positive integer, got {v}")
+    return n
+
+
+def _fps(v: str) -> float:
+    x = float(v)
+    if not math.isfinite(x) or x <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number of frames per second, got {v}")
+    return x
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors are one line too (the usage itself is in --help)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ndae", description="Neural Differential Appearance Equations: learn and "
+    p = _Parser(prog="ndae", description="Neural Differential Appearance Equations: learn and "
                                 "synthesise time-varying textures as neural ODEs.")
     sub = p.add_subparsers(dest="command", required=True)
+    writes = _Parser(add_help=False)  # every command that writes an output folder or file
+    writes.add_argument("--overwrite", action="store_true",
+                        help="write into a non-empty folder (or over a file) ndae did not write; only ndae's own file "
+                        "names are replaced, nothing else there is touched")
 
     t = sub.add_parser("train", help="learn an appearance ODE from an exemplar time-lapse")
     t.add_argument("exemplar", help="GIF / animated WebP / MP4, or a folder of PNG/JPG/EXR frames")
@@ -42,23 +68,23 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--iters", type=_positive, help="total iterations (default: the preset's; with --resume: "
                    "continue up to this many)")
     t.add_argument("--size", type=_positive, help="training resolution (default: the preset's)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=_seed, default=0)
     t.add_argument("--features", choices=["auto", "vgg19", "random", "pca"],
                    help="feature network (default: the preset's; pca: built from the exemplar's patches)")
     t.add_argument("--brdf", choices=["anisotropic", "isotropic"], help="svBRDF model (default: anisotropic)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint, "
                    "with its saved config")
 
-    s = sub.add_parser("sample", help="synthesise a new instance from a trained run")
+    s = sub.add_parser("sample", parents=[writes], help="synthesise a new instance from a trained run")
     s.add_argument("run")
     s.add_argument("--out", required=True)
     s.add_argument("--size", type=_positive, help="spatial size (default: the training size)")
     s.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--warmup", action="store_true", help="also write the warm-up frames from t_I")
-    s.add_argument("--fps", type=float, default=20.0)
+    s.add_argument("--fps", type=_fps, default=20.0)
 
-    r = sub.add_parser("relight", help="render a trained svBRDF run's maps under novel flash positions")
+    r = sub.add_parser("relight", parents=[writes], help="render a trained svBRDF run's maps under novel flash positions")
     r.add_argument("run")
     r.add_argument("--out", required=True, help="one folder of numbered PNGs (and an MP4) per light")
     r.add_argument("--light", nargs="+", default=list(NOVEL_LIGHTS), metavar="L",
@@ -71,19 +97,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spp", type=_positive, default=16, help="Mitsuba samples per pixel")
     r.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
     r.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    r.add_argument("--seed", type=int, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
-    r.add_argument("--fps", type=float, default=20.0)
+    r.add_argument("--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
+    r.add_argument("--fps", type=_fps, default=20.0)
 
-    e = sub.add_parser("export", help="write a trained svBRDF run's maps as an EXR sequence + manifest")
+    e = sub.add_parser("export", parents=[writes], help="write a trained svBRDF run's maps as an EXR sequence + manifest")
     e.add_argument("run")
     e.add_argument("--out", required=True, help="folder: frame_NNNN.exr, manifest.json (and png/ with --png)")
     e.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
     e.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    e.add_argument("--seed", type=int, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
+    e.add_argument("--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
     e.add_argument("--half", action="store_true", help="half-float channels instead of float32")
     e.add_argument("--png", type=int, choices=[8, 16], help="also write 8- or 16-bit PNG map sets per frame")
 
-    g = sub.add_parser("render", help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene")
+    g = sub.add_parser("render", parents=[writes], help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene")
     g.add_argument("source", metavar="RUN_OR_EXPORT", help="an svBRDF run folder or an `ndae export` folder")
     g.add_argument("--scene", choices=["flash", "teaser"], default="teaser")
     g.add_argument("--out", required=True, help="FILE.mp4 (FILE.gif, FILE_triptych.png and FILE.json next to it)")
@@ -94,26 +120,26 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--res", help="WxH (default: 384x216 teaser, 160x90 in scalar_rgb; flash: the map size)")
     g.add_argument("--light", default="centre", help="flash scene: the light, as for relight (default: centre)")
     g.add_argument("--size", type=_positive, help="from a run: map size to export (default: the exemplar size)")
-    g.add_argument("--seed", type=int, default=0, help="from a run: the sampling seed")
-    g.add_argument("--fps", type=float, default=20.0)
+    g.add_argument("--seed", type=_seed, default=0, help="from a run: the sampling seed")
+    g.add_argument("--fps", type=_fps, default=20.0)
 
-    v = sub.add_parser("evaluate", help="the paper's metrics (Gram, SWD, non-straightness) for one or more runs")
+    v = sub.add_parser("evaluate", parents=[writes], help="the paper's metrics (Gram, SWD, non-straightness) for one or more runs")
     v.add_argument("runs", nargs="+", metavar="RUN", help="ndae runs (rgb, svbrdf) and/or frame-wise baseline runs")
     v.add_argument("--exemplar", required=True, help="the exemplar the runs were trained on")
     v.add_argument("--relit-gt", help="svBRDF: folder with top/, left/, bottom-right/ ground-truth relit frames")
     v.add_argument("--out", required=True, help="metrics JSON file")
     v.add_argument("--features", choices=["auto", "vgg19", "random"], help="feature network (default: auto)")
-    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--seed", type=_seed, default=0)
 
-    y = sub.add_parser("synth", help="a synthetic dynamic material with relit ground truth (see --list)")
+    y = sub.add_parser("synth", parents=[writes], help="a synthetic dynamic material with relit ground truth (see --list)")
     y.add_argument("name", nargs="?", help="rust, varnish or patina")
     y.add_argument("--list", action="store_true", help="list the materials")
     y.add_argument("--out", help="folder: exemplar/, relit/{top,left,bottom-right}/, maps/ (EXR), synth.json")
     y.add_argument("--size", type=_positive, default=128)
     y.add_argument("--frames", type=_positive, default=100)
-    y.add_argument("--seed", type=int, default=0)
+    y.add_argument("--seed", type=_seed, default=0)
 
-    b = sub.add_parser("baseline", help="baselines to compare with; `framewise`: per-frame texture optimisation")
+    b = sub.add_parser("baseline", parents=[writes], help="baselines to compare with; `framewise`: per-frame texture optimisation")
     b.add_argument("method", choices=["framewise"])
     b.add_argument("exemplar")
     b.add_argument("--out", required=True, help="baseline run folder (config.json, frames/)")
@@ -121,9 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--frames", type=_positive, help="frames (default: the exemplar's, at most 100)")
     b.add_argument("--iters", type=_positive, default=200, help="optimisation steps per frame")
     b.add_argument("--features", choices=["auto", "vgg19", "random"])
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--seed", type=_seed, default=0)
 
-    d = sub.add_parser("demo", help="the whole pipeline on a bundled exemplar, sized for a CPU")
+    d = sub.add_parser("demo", parents=[writes], help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
     d.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb",
                    help="rgb: rusting steel texture; svbrdf: flash-lit patinating copper, relit")
@@ -161,41 +187,43 @@ def cmd_train(a) -> dict:
 
 def cmd_sample(a) -> dict:
     from export.media import write_gif
+    from export.outdir import OutputFolder
     from ode.checkpoint import write_json
     from ode.sample import sample_images
 
+    out = OutputFolder.open(a.out, "sample", overwrite=getattr(a, "overwrite", False))
     loaded, size, times = sample_setup(a)
-    out = Path(a.out)
     tic = time.perf_counter()
-    info = {"run": str(Path(a.run).resolve()), "kind": loaded.config.kind, "iteration": loaded.iteration,
-            "size": size, "seed": a.seed, "times": [round(float(t), 6) for t in times]}
-    if loaded.config.kind == "svbrdf":
-        info.update(_sample_svbrdf(loaded, size, times, a, out))
-    else:
-        images, steps = sample_images(loaded, size, times, seed=a.seed)
-        write_sequence(images, out / "frames", out / "sample.mp4", a.fps)
-        write_gif(images, out / "sample.gif", fps=a.fps, upscale=max(1, 256 // size))
-        info.update(solver_steps=steps, frames=str(out / "frames"), video=str(out / "sample.mp4"))
-    info["seconds"] = round(time.perf_counter() - tic, 3)
-    write_json(out / "sample.json", info)
+    info = {"format": "ndae-sample", "run": str(Path(a.run).resolve()), "kind": loaded.config.kind,
+            "iteration": loaded.iteration, "size": size, "seed": a.seed, "times": [round(float(t), 6) for t in times]}
+    with out:
+        if loaded.config.kind == "svbrdf":
+            info.update(_sample_svbrdf(loaded, size, times, a, out))
+        else:
+            images, steps = sample_images(loaded, size, times, seed=a.seed)
+            write_sequence(images, out, "frames", "sample.mp4", a.fps)
+            write_gif(images, out.path("sample.gif"), fps=a.fps, upscale=max(1, 256 // size))
+            info.update(solver_steps=steps, frames=str(out.root / "frames"), video=str(out.root / "sample.mp4"))
+        info["seconds"] = round(time.perf_counter() - tic, 3)
+        write_json(out.path("sample.json"), info)
     where = "centre/, maps/" if loaded.config.kind == "svbrdf" else "frames/"
     print(f"sampled {len(times)} frames at {size}x{size} in {info['seconds']:.1f} s ({info['solver_steps']} solver "
-          f"steps) -> {out}/ ({where} and videos)")
+          f"steps) -> {out.root}/ ({where} and videos)")
     return info
 
 
-def _sample_svbrdf(loaded, size, times, a, out: Path) -> dict:
+def _sample_svbrdf(loaded, size, times, a, out) -> dict:
     """Maps and centre-flash renders: DIR/centre/, DIR/maps/ (sheets D, S, Ru, Rv, N) and their MP4s."""
     from export.maps import SHEET_ORDER, map_sheets
     from ode.sample import normals, render_frames, sample_maps
 
     maps, steps = sample_maps(loaded, size, times, seed=a.seed)
     centre = render_frames(loaded, maps, (0.0, 0.0))
-    write_sequence(centre, out / "centre", out / "centre.mp4", a.fps)
+    write_sequence(centre, out, "centre", "centre.mp4", a.fps)
     sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
-    write_sequence(sheets, out / "maps", out / "maps.mp4", a.fps)
+    write_sequence(sheets, out, "maps", "maps.mp4", a.fps)
     return {"solver_steps": steps, "brdf": loaded.config.brdf, "light_intensity": intensity(loaded),
-            "centre": str(out / "centre"), "maps": str(out / "maps"), "map_sheet_order": list(SHEET_ORDER)}
+            "centre": str(out.root / "centre"), "maps": str(out.root / "maps"), "map_sheet_order": list(SHEET_ORDER)}
 
 
 def _demo_train(a, kind: str):
@@ -238,6 +266,14 @@ def _save_png(image, path: Path, scale: int) -> None:
 
 
 def cmd_demo(a) -> dict:
+    from export.outdir import OutputFolder
+
+    tic = time.perf_counter()
+    with OutputFolder.open(a.out, "demo", overwrite=a.overwrite) as files:
+        return _demo(a, files, tic)
+
+
+def _demo(a, files, tic: float) -> dict:
     import numpy as np
 
     from export.media import side_by_side, write_gif, write_mp4, write_png_sequence
@@ -246,8 +282,7 @@ def cmd_demo(a) -> dict:
 
     from .svbrdf import cmd_relight
 
-    tic = time.perf_counter()
-    out = Path(a.out)
+    out = files.root
     exemplar, run, cfg = _demo_train(a, a.kind)
     loaded = load_run(run)
     n = len(loaded.meta["exemplar_times"])
@@ -259,19 +294,22 @@ def cmd_demo(a) -> dict:
     if a.kind == "svbrdf":
         size = cfg.size  # the exemplar's own size: the flash geometry (and so the highlight) is comparable
         ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
-        info = cmd_sample(argparse.Namespace(run=str(run), out=str(out / "sample"), size=size, frames=n, seed=1, fps=20.0))
+        info = cmd_sample(argparse.Namespace(run=str(run), out=str(out / "sample"), size=size, frames=n, seed=1, fps=20.0,
+                                             overwrite=a.overwrite))
         cmd_relight(argparse.Namespace(run=str(run), out=str(out / "relit"), light=list(NOVEL_LIGHTS), rotating=True,
-                                       renderer="jax", size=size, frames=n, seed=1, fps=20.0, variant=None, spp=16))
+                                       renderer="jax", size=size, frames=n, seed=1, fps=20.0, variant=None, spp=16,
+                                       overwrite=a.overwrite))
         from PIL import Image
 
         read = lambda folder: np.stack([np.asarray(Image.open(folder / f"frame_{i:04d}.png"), np.float32) / 255 for i in range(n)])
         centre = read(out / "sample" / "centre")
         both = side_by_side(ex.frames[ex.index_at(times)], centre)
         up = max(1, 256 // size)
-        mp4, gif = write_mp4(both, out / "side_by_side.mp4", upscale=up), write_gif(both, out / "side_by_side.gif", upscale=up)
+        mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
+        gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
         rows = [ex.frames[ex.index_at(times)], centre] + [read(out / "relit" / l) for l in NOVEL_LIGHTS]
-        _save_png(_strip(rows, picks), out / "strip.png", 2)
-        _save_png(read(out / "sample" / "maps")[picks[-1]], out / "maps_last_frame.png", 2)
+        _save_png(_strip(rows, picks), files.path("strip.png"), 2)
+        _save_png(read(out / "sample" / "maps")[picks[-1]], files.path("maps_last_frame.png"), 2)
         summary.update(sample_size=size, solver_steps=info["solver_steps"], light_intensity=info["light_intensity"],
                        side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), strip=str(out / "strip.png"),
                        relit=str(out / "relit"), maps=str(out / "sample" / "maps"))
@@ -284,16 +322,17 @@ def cmd_demo(a) -> dict:
         size = 2 * cfg.size
         images, steps = sample_images(loaded, size, times, seed=1)
         sample_dir = out / "sample"
-        write_png_sequence(images, sample_dir / "frames")
+        write_png_sequence(images, files.sequence("sample/frames", len(images)))
         # the exemplar at the training size, shown twice as large: the same texture scale as the synthesis, which
         # covers four times the area (the exemplar resized to 64^2 would show its features at twice the scale)
         ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end)
         ex_frames = np.repeat(np.repeat(ex.frames[ex.index_at(times)], 2, axis=1), 2, axis=2)
         both = side_by_side(ex_frames, images)
         up = max(1, 256 // size)
-        mp4, gif = write_mp4(both, out / "side_by_side.mp4", upscale=up), write_gif(both, out / "side_by_side.gif", upscale=up)
-        _save_png(np.tile(images[-1], (2, 2, 1)), out / "tiled_last_frame.png", up)
-        _save_png(_strip([ex_frames, images], picks), out / "strip.png", 2)
+        mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
+        gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
+        _save_png(np.tile(images[-1], (2, 2, 1)), files.path("tiled_last_frame.png"), up)
+        _save_png(_strip([ex_frames, images], picks), files.path("strip.png"), 2)
         summary.update(sample_size=size, solver_steps=steps, sample_frames=str(sample_dir / "frames"),
                        side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), tiled=str(out / "tiled_last_frame.png"),
                        strip=str(out / "strip.png"))
@@ -303,7 +342,7 @@ def cmd_demo(a) -> dict:
                   f"exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}"]
     wall = time.perf_counter() - tic
     summary["wall_seconds"] = round(wall, 1)
-    (out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
+    files.path("demo.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"\nndae demo ({a.kind}) finished in {wall / 60:.1f} min. Results:")
     for line in lines:
         print(f"  {line}")
@@ -326,8 +365,12 @@ def main(argv: list[str] | None = None) -> int:
         {"train": cmd_train, "sample": cmd_sample, "relight": cmd_relight, "export": cmd_export,
          "render": cmd_render, "evaluate": cmd_evaluate, "synth": cmd_synth, "baseline": cmd_baseline,
          "demo": cmd_demo}[args.command](args)
-    except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError, FileNotFoundError) as e:
+    except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a disk that is full or read-only, a path that vanished while ndae wrote
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"ndae: error: {where}{e.strerror or str(e).splitlines()[0] or e.__class__.__name__}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("\nndae: interrupted; the last checkpoint is kept (continue with --resume)", file=sys.stderr)

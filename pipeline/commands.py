@@ -8,22 +8,27 @@ from pathlib import Path
 def sample_setup(a):
     """The run, size and frame times of sample / relight / export (the same defaults, so they produce the same maps
     for the same seed): the exemplar's size and frame count unless --size / --frames say otherwise."""
+    from ode.memory import check_fits, sample_bytes
     from ode.sample import frame_times, load_run
 
     loaded = load_run(a.run)
     cfg = loaded.config
     size = a.size or cfg.size
     n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
-    return loaded, size, frame_times(cfg, n, warmup=getattr(a, "warmup", False))
+    times = frame_times(cfg, n, warmup=getattr(a, "warmup", False))
+    check_fits(sample_bytes(cfg, size, len(times)), f"{len(times)} frames at {size}x{size}",
+               lambda s: sample_bytes(cfg, s, len(times)), cfg.unet.multiple)
+    return loaded, size, times
 
 
-def write_sequence(images, folder: Path, video: Path | None, fps: float) -> None:
-    """Numbered PNGs in ``folder`` and, if given, an MP4 (upscaled to at least 256 px)."""
+def write_sequence(images, out, sub: str, video: str | None, fps: float) -> None:
+    """Numbered PNGs in ``out/sub/`` (an :class:`export.outdir.OutputFolder`) and, if named, an MP4 ``out/video``
+    (upscaled to at least 256 px)."""
     from export.media import write_mp4, write_png_sequence
 
-    write_png_sequence(images, folder)
+    write_png_sequence(images, out.sequence(sub, len(images)))
     if video is not None:
-        write_mp4(images, video, fps=fps, upscale=max(1, 256 // images.shape[1]))
+        write_mp4(images, out.path(video), fps=fps, upscale=max(1, 256 // images.shape[1]))
 
 
 def intensity(loaded) -> float:

@@ -12,6 +12,7 @@ from .commands import sample_setup
 
 
 def cmd_synth(a) -> dict | None:
+    from export.outdir import OutputFolder
     from scenes.synthetic import MATERIALS, write_dataset
 
     if a.list or not a.name:
@@ -21,7 +22,8 @@ def cmd_synth(a) -> dict | None:
     if not a.out:
         raise ValueError("ndae synth NAME needs --out DIR")
     tic = time.perf_counter()
-    info = write_dataset(a.name, Path(a.out), size=a.size, frames=a.frames, seed=a.seed)
+    with OutputFolder.open(a.out, "synth", overwrite=a.overwrite) as out:
+        info = write_dataset(a.name, out, size=a.size, frames=a.frames, seed=a.seed)
     print(f"synthesised '{a.name}': {a.frames} frames at {a.size}x{a.size} with {info['renderer']} in "
           f"{time.perf_counter() - tic:.1f} s -> {a.out}/exemplar (train on this), {a.out}/relit (--relit-gt), "
           f"{a.out}/maps (true maps, EXR)")
@@ -29,10 +31,12 @@ def cmd_synth(a) -> dict | None:
 
 
 def cmd_baseline(a) -> dict:
+    from export.outdir import OutputFolder
     from ode.framewise import framewise
 
-    info = framewise(a.exemplar, a.out, size=a.size, frames=a.frames, iters=a.iters, features=a.features or "auto",
-                     seed=a.seed)
+    with OutputFolder.open(a.out, "baseline", overwrite=a.overwrite) as out:
+        info = framewise(a.exemplar, out, size=a.size, frames=a.frames, iters=a.iters, features=a.features or "auto",
+                         seed=a.seed)
     print(f"frame-wise baseline: {info['frames']} frames at {info['size']}x{info['size']}, {info['iters_per_frame']} "
           f"steps each, in {info['seconds']:.1f} s -> {a.out}/frames")
     return info
@@ -70,12 +74,14 @@ def cmd_evaluate(a) -> dict:
     from functools import cache
 
     from metrics import non_straightness, realism
+    from export.outdir import check_output_file
     from metrics.figures import DESCRIPTIONS, figures
     from ode.checkpoint import write_json
     from ode.exemplar import load_exemplar
     from ode.features import load_features
     from renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
+    out = check_output_file(a.out, "ndae-metrics", overwrite=a.overwrite)
     if a.relit_gt:  # bad input fails before any sampling
         for light in NOVEL_LIGHTS:
             if not (Path(a.relit_gt) / light).is_dir():
@@ -112,13 +118,13 @@ def cmd_evaluate(a) -> dict:
     ex = frames_of(a.exemplar, size)
     rows.append({"method": "exemplar", "kind": "exemplar", "size": size, "frames": len(ex.frames),
                  "non_straightness": non_straightness(features, ex.frames)})
-    result = {"exemplar": str(Path(a.exemplar).resolve()), "feature_net": features.info, "seed": a.seed,
+    result = {"format": "ndae-metrics", "exemplar": str(Path(a.exemplar).resolve()), "feature_net": features.info, "seed": a.seed,
               "metrics": {"gram": "mean Gram-matrix distance to the exemplar frame at the same time",
                           "swd": "mean sliced Wasserstein distance, same pairing",
                           "non_straightness": "mean angle (rad) between successive feature-trajectory steps",
                           **DESCRIPTIONS},
               "rows": rows}
-    write_json(Path(a.out), result)
+    write_json(out, result)
     _print_table(result)
     return result
 

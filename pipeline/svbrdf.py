@@ -11,31 +11,28 @@ import numpy as np
 from .commands import intensity, sample_setup, write_sequence
 
 
-def export_maps(loaded, size, times, seed, out: Path, half: bool = False, png: int | None = None,
+def export_maps(loaded, size, times, seed, out, sub: str = "", half: bool = False, png: int | None = None,
                 progress: bool = True) -> tuple[dict, int]:
-    """Sample the run's maps and write them as ``out/frame_NNNN.exr`` + ``manifest.json``; returns (manifest, steps)."""
+    """Sample the run's maps and write them into the output folder ``out`` as ``sub/frame_NNNN.exr`` +
+    ``sub/manifest.json``; returns (manifest, steps)."""
     import renderer
-    from export.exr import CHANNELS, frame_name, write_frame, write_manifest, write_png_maps
+    from export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest, write_png_maps
     from ode import __version__
     from ode.sample import normals, sample_maps
     from tqdm import tqdm
 
-    out.mkdir(parents=True, exist_ok=True)
+    at = lambda name: out.path(f"{sub}/{name}" if sub else name)
     maps, steps = sample_maps(loaded, size, times, seed=seed)
     ns = normals(maps)
     frames = []
     for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True, disable=not progress):
         m = {"diffuse": maps.diffuse[i], "specular": maps.specular[i], "roughness": maps.roughness[i],
              "height": maps.height[i], "normal": ns[i]}
-        write_frame(out / frame_name(i), m, half=half)
+        write_frame(at(frame_name(i)), m, half=half)
         if png:
-            write_png_maps(out / "png", i, m, bits=png)
+            write_png_maps(lambda name: at(f"png/{name}"), i, m, bits=png)
         frames.append({"file": frame_name(i), "time": round(float(times[i]), 6),
                        "height_range": [float(maps.height[i].min()), float(maps.height[i].max())]})
-    keep = {f["file"] for f in frames}
-    for old in out.glob("frame_*.exr"):  # frames of a longer earlier export in the same folder
-        if old.name not in keep:
-            old.unlink()
     cfg = loaded.config
     manifest = {
         "ndae_version": __version__, "run": str(Path(loaded.path).resolve()), "iteration": loaded.iteration,
@@ -56,18 +53,21 @@ def export_maps(loaded, size, times, seed, out: Path, half: bool = False, png: i
         "orientation": "row 0 is the top of the image (+y, texture +v)",
         "png_maps": f"{png}-bit in png/ (height min-max normalised per frame, see height_range)" if png else None,
     }
-    write_manifest(out, manifest)
+    write_manifest(at(MANIFEST).parent, manifest)
     return manifest, steps
 
 
 def cmd_export(a) -> dict:
     """One EXR per frame (named channels) and a manifest; any size and frame count."""
+    from export.outdir import OutputFolder
     from ode.sample import require_svbrdf
 
+    out = OutputFolder.open(a.out, "export", overwrite=a.overwrite)
     loaded, size, times = sample_setup(a)
     require_svbrdf(loaded, "export")
     tic = time.perf_counter()
-    manifest, steps = export_maps(loaded, size, times, a.seed, Path(a.out), half=a.half, png=a.png)
+    with out:
+        manifest, steps = export_maps(loaded, size, times, a.seed, out, half=a.half, png=a.png)
     seconds = time.perf_counter() - tic
     print(f"exported {len(times)} frames at {size}x{size} ({manifest['pixel_type']}) in {seconds:.1f} s -> {a.out}/")
     return {"out": str(a.out), "frames": len(times), "seconds": round(seconds, 3), "solver_steps": steps}
@@ -76,46 +76,48 @@ def cmd_export(a) -> dict:
 def cmd_relight(a) -> dict:
     """Novel-flash renders of exactly the maps `ndae sample` produces for the same seed, size and frames, by the
     in-house renderer or by Mitsuba from the exported EXR maps; the same folder layout either way."""
+    from export.outdir import OutputFolder
     from ode.checkpoint import write_json
     from ode.sample import render_frames, require_svbrdf, sample_maps
     from renderer.geometry import parse_light, rotating_lights
 
     lights = [parse_light(spec) for spec in a.light]  # bad specs fail before any work
+    out = OutputFolder.open(a.out, "relight", overwrite=getattr(a, "overwrite", False))
     loaded, size, times = sample_setup(a)
     require_svbrdf(loaded, "relight")
-    out = Path(a.out)
     tic = time.perf_counter()
     named = [(name, np.broadcast_to(np.asarray(xy, np.float32), (len(times), 2))) for name, xy in lights]
     if a.rotating:
         named.append(("rotating", np.asarray(rotating_lights(len(times)))))
-    info = {"run": str(Path(a.run).resolve()), "renderer": a.renderer, "size": size, "seed": a.seed,
-            "times": [round(float(t), 6) for t in times], "light_intensity": intensity(loaded)}
-    if a.renderer == "jax":
-        maps, steps = sample_maps(loaded, size, times, seed=a.seed)
-        for name, path in named:
-            write_sequence(render_frames(loaded, maps, path), out / name, out / f"{name}.mp4", a.fps)
-    else:
-        from scenes.variants import pick_variant
+    info = {"format": "ndae-relight", "run": str(Path(a.run).resolve()), "renderer": a.renderer, "size": size,
+            "seed": a.seed, "times": [round(float(t), 6) for t in times], "light_intensity": intensity(loaded)}
+    with out:
+        if a.renderer == "jax":
+            maps, steps = sample_maps(loaded, size, times, seed=a.seed)
+            for name, path in named:
+                write_sequence(render_frames(loaded, maps, path), out, name, f"{name}.mp4", a.fps)
+        else:
+            from scenes.variants import pick_variant
 
-        info["variant"] = pick_variant(a.variant)
-        manifest, steps = export_maps(loaded, size, times, a.seed, out / "exr", progress=False)
-        info["exr"] = str(out / "exr")
-        info["seconds_per_frame"] = _mitsuba_flash(out, manifest, named, a.spp, a.fps)
-    info.update(lights={n: ("circle of radius 0.8 tan(25deg), one turn" if n == "rotating" else p[0].tolist()) for n, p in named},
-                solver_steps=steps, seconds=round(time.perf_counter() - tic, 3))
-    write_json(out / "relight.json", info)
+            info["variant"] = pick_variant(a.variant)
+            manifest, steps = export_maps(loaded, size, times, a.seed, out, "exr", progress=False)
+            info["exr"] = str(out.root / "exr")
+            info["seconds_per_frame"] = _mitsuba_flash(out, manifest, named, a.spp, a.fps)
+        info.update(lights={n: ("circle of radius 0.8 tan(25deg), one turn" if n == "rotating" else p[0].tolist())
+                            for n, p in named}, solver_steps=steps, seconds=round(time.perf_counter() - tic, 3))
+        write_json(out.path("relight.json"), info)
     print(f"relit {len(times)} frames at {size}x{size} under {', '.join(n for n, _ in named)} with {a.renderer}"
-          f"{' (' + info['variant'] + ')' if 'variant' in info else ''} in {info['seconds']:.1f} s -> {out}/")
+          f"{' (' + info['variant'] + ')' if 'variant' in info else ''} in {info['seconds']:.1f} s -> {out.root}/")
     return info
 
 
-def _mitsuba_flash(out: Path, manifest: dict, named, spp: int, fps: float) -> float:
+def _mitsuba_flash(out, manifest: dict, named, spp: int, fps: float) -> float:
     """Render every exported frame under every light with Mitsuba; returns seconds per rendered frame."""
     from export.exr import read_frame
     from scenes.flash import FlashSequence, tonemap
     from tqdm import tqdm
 
-    folder = out / "exr"
+    folder = out.root / "exr"
     frames = [read_frame(folder / f["file"]) for f in manifest["frames"]]
     scene = FlashSequence(manifest["size"], manifest["light_intensity"], spp=spp)
     tic, count = time.perf_counter(), 0
@@ -124,7 +126,7 @@ def _mitsuba_flash(out: Path, manifest: dict, named, spp: int, fps: float) -> fl
         for i, maps in enumerate(tqdm(frames, desc=f"mitsuba {name}", unit="frame", dynamic_ncols=True)):
             images.append(tonemap(scene.render(maps, tuple(path[i]), seed=i)))
             count += 1
-        write_sequence(np.stack(images), out / name, out / f"{name}.mp4", fps)
+        write_sequence(np.stack(images), out, name, f"{name}.mp4", fps)
     return round((time.perf_counter() - tic) / max(count, 1), 4)
 
 
@@ -150,13 +152,16 @@ def _frames_of(source: Path, a) -> tuple[Path, dict]:
         return source, read_manifest(source)
     if not (source / "config.json").exists():
         raise ExportError(f"{source}: neither an ndae export folder (no {MANIFEST}) nor a run folder (no config.json)")
+    from export.outdir import OutputFolder
+
     a.run = str(source)
+    folder = Path(a.out).with_suffix("")
+    out = OutputFolder.open(folder.parent / f"{folder.name}_maps", "export", overwrite=a.overwrite)
     loaded, size, times = sample_setup(a)
     require_svbrdf(loaded, "render")
-    folder = Path(a.out).with_suffix("")
-    folder = folder.parent / f"{folder.name}_maps"
-    manifest, _ = export_maps(loaded, size, times, a.seed, folder)
-    return folder, manifest
+    with out:
+        manifest, _ = export_maps(loaded, size, times, a.seed, out)
+    return out.root, manifest
 
 
 def cmd_render(a) -> dict:
@@ -164,6 +169,7 @@ def cmd_render(a) -> dict:
     MP4 + GIF + a triptych (start, middle, end)."""
     from export.exr import read_frame
     from export.media import write_gif, write_mp4
+    from export.outdir import OutputFolder
     from ode.checkpoint import write_json
     from scenes.variants import pick_variant
     from tqdm import tqdm
@@ -171,6 +177,8 @@ def cmd_render(a) -> dict:
     out = Path(a.out)
     if out.suffix.lower() != ".mp4":
         raise ValueError(f"--out {out}: give a .mp4 file name (the GIF and triptych are written next to it)")
+    names = [out.name, out.with_suffix(".gif").name, f"{out.stem}_triptych.png", out.with_suffix(".json").name]
+    files = OutputFolder.open(out.parent, "render", overwrite=a.overwrite, group=names)
     variant = pick_variant(a.variant)
     scalar = variant.startswith("scalar")
     if scalar and not a.variant:
@@ -202,21 +210,21 @@ def cmd_render(a) -> dict:
         images.append(encode(render(read_frame(folder / manifest["frames"][i]["file"]), int(i))))
     seconds = time.perf_counter() - tic
     images = np.stack(images)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_mp4(images, out, fps=a.fps)
-    write_gif(images, out.with_suffix(".gif"), fps=a.fps)
     from PIL import Image
 
     from export.media import to_uint8
 
     thirds = images[[0, len(images) // 2, len(images) - 1]]
     gap = np.ones((res[1], 4, 3), np.float32)
-    Image.fromarray(to_uint8(np.concatenate([thirds[0], gap, thirds[1], gap, thirds[2]], axis=1))).save(
-        out.with_name(out.stem + "_triptych.png"))
-    info = {"source": str(folder), "scene": a.scene, "variant": variant, "res": list(res), "spp": spp,
-            "frames": len(images), "times": [manifest["frames"][i]["time"] for i in picks],
+    info = {"format": "ndae-render", "source": str(folder), "scene": a.scene, "variant": variant, "res": list(res),
+            "spp": spp, "frames": len(images), "times": [manifest["frames"][i]["time"] for i in picks],
             "seconds_per_frame": round(seconds / len(images), 4), "mp4": str(out)}
-    write_json(out.with_suffix(".json"), info)
+    with files:
+        mp4, gif, triptych, js = (files.path(n) for n in names)
+        write_mp4(images, mp4, fps=a.fps)
+        write_gif(images, gif, fps=a.fps)
+        Image.fromarray(to_uint8(np.concatenate([thirds[0], gap, thirds[1], gap, thirds[2]], axis=1))).save(triptych)
+        write_json(js, info)
     print(f"rendered {len(images)} frames of the {a.scene} scene at {res[0]}x{res[1]}, {spp} spp, {variant}: "
           f"{info['seconds_per_frame']:.2f} s/frame -> {out} (+ .gif, _triptych.png)")
     return info

@@ -117,13 +117,14 @@ def render_jax(maps: dict[str, np.ndarray], light, intensity: float) -> np.ndarr
     return np.asarray(renderer.render(m, renderer.frame_points(maps["diffuse"].shape[0]), light, intensity))
 
 
-def write_dataset(name: str, out: Path, size: int = 64, frames: int = 50, seed: int = 0, use_mitsuba: bool = True,
+def write_dataset(name: str, out, size: int = 64, frames: int = 50, seed: int = 0, use_mitsuba: bool = True,
                   progress: bool = True) -> dict:
-    """Render and write a synthetic material (layout in the module docstring). Renders use Mitsuba (the ``ndae``
-    plugin, one sample at each pixel centre) where available, else renderer/; both agree to ~1e-6 (tests)."""
+    """Render and write a synthetic material (layout in the module docstring) into the output folder ``out`` (an
+    :class:`export.outdir.OutputFolder`). Renders use Mitsuba (the ``ndae`` plugin, one sample at each pixel centre)
+    where available, else renderer/; both agree to ~1e-6 (tests)."""
     from tqdm import tqdm
 
-    from export.exr import CHANNELS, frame_name, write_frame, write_manifest
+    from export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest
     from export.media import write_png_sequence
 
     from .flash import tonemap
@@ -148,14 +149,12 @@ def write_dataset(name: str, out: Path, size: int = 64, frames: int = 50, seed: 
     for m in tqdm(maps, desc=f"synth {name}", unit="frame", disable=not progress, dynamic_ncols=True):
         for k, xy in lights.items():
             images[k].append(render(m, xy))
-    out = Path(out)
-    write_png_sequence(np.stack(images["centre"]), out / "exemplar")
+    write_png_sequence(np.stack(images["centre"]), out.sequence("exemplar", frames))
     for k in NOVEL:
-        write_png_sequence(np.stack(images[k]), out / "relit" / k)
-    (out / "maps").mkdir(parents=True, exist_ok=True)
+        write_png_sequence(np.stack(images[k]), out.sequence(f"relit/{k}", frames))
     for i, m in enumerate(maps):
-        write_frame(out / "maps" / frame_name(i), m)
-    write_manifest(out / "maps", {
+        write_frame(out.path(f"maps/{frame_name(i)}"), m)
+    write_manifest(out.path(f"maps/{MANIFEST}").parent, {
         "source": f"synthetic:{name}", "seed": seed, "size": size, "t_start": 0.0, "t_end": 1.0,
         "frames": [{"file": frame_name(i), "time": float(t)} for i, t in enumerate(times)], "channels": list(CHANNELS),
         "pixel_type": "float32", "light_intensity": INTENSITY,
@@ -163,6 +162,6 @@ def write_dataset(name: str, out: Path, size: int = 64, frames: int = 50, seed: 
     })
     info = {"name": name, "description": MATERIALS[name][1], "size": size, "frames": frames, "seed": seed,
             "light_intensity": INTENSITY, "renderer": renderer_name, "lights": {k: list(v) for k, v in lights.items()},
-            "exemplar": str(out / "exemplar"), "relit_gt": str(out / "relit"), "maps": str(out / "maps")}
-    (out / "synth.json").write_text(json.dumps(info, indent=2) + "\n")
+            "exemplar": str(out.root / "exemplar"), "relit_gt": str(out.root / "relit"), "maps": str(out.root / "maps")}
+    out.path("synth.json").write_text(json.dumps({"format": "ndae-synth", **info}, indent=2) + "\n")
     return info

@@ -43,7 +43,7 @@ def test_realism_is_zero_for_identical_frames():
 def _fake_framewise_run(folder, frames, times):
     from export.media import write_png_sequence
 
-    write_png_sequence(frames, folder / "frames")
+    write_png_sequence(frames, [folder / "frames" / f"frame_{i:04d}.png" for i in range(len(frames))])
     (folder / "config.json").write_text(json.dumps({"kind": "framewise", "size": frames.shape[1], "frames": len(frames),
                                                     "exemplar_times": [float(t) for t in times]}))
 

@@ -101,10 +101,10 @@ def test_auto_falls_back_loudly_and_records_it(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("NDAE_CACHE", str(tmp_path / "empty"))
     monkeypatch.setenv("NDAE_OFFLINE", "1")
     monkeypatch.setattr(F, "find_vgg19_file", lambda: None)
-    with pytest.warns(UserWarning, match="random multi-scale"):
-        net = F.load_features("auto")
+    net = F.load_features("auto")
     assert net.info["features"] == F.FALLBACK_NAME and not net.info["pretrained"]
-    assert "WARNING" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("WARNING: pretrained VGG-19") == 1 and "random multi-scale" in err  # once, on stderr
     with pytest.raises(F.WeightsError):
         F.load_features("vgg19")
 
@@ -206,12 +206,12 @@ def test_exemplar_pca_sees_per_pixel_noise_better_than_random_filters():
     assert ratio(F.exemplar_pca(frames)) > 1.5 * ratio(F.random_multiscale(0))
 
 
-def test_load_features_fallback_choice(monkeypatch):
+def test_load_features_fallback_choice(monkeypatch, capsys):
     monkeypatch.setenv("NDAE_OFFLINE", "1")
     monkeypatch.setattr(F, "find_vgg19_file", lambda: None)
     frames = _steel(16)
-    with pytest.warns(UserWarning, match="exemplar-PCA"):
-        assert F.load_features("auto", fallback="pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
+    assert F.load_features("auto", fallback="pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
+    assert "exemplar-PCA" in capsys.readouterr().err
     assert F.load_features("pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
     with pytest.raises(ValueError, match="built from the exemplar"):
         F.load_features("pca")

@@ -1,0 +1,91 @@
+"""Memory guard: estimate what training or sampling at a size needs before allocating it, and refuse with one line
+(the estimate and the largest size that fits) where the machine does not have it, instead of being killed by the
+OS minutes later.
+
+The estimate is a model fitted to peak resident memory measured on CPU (``benchmarks/memory.py`` prints the measured
+peaks next to it): a fixed runtime share, a share per ODE-state pixel proportional to the network's channels
+(activations kept for the backward pass), a share per pixel of the loss images (the feature pyramids), the exemplar's
+frames, and the attention matrices at the lowest level, which grow with the fourth power of the size.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+RUNTIME = 1.3e9  # JAX, XLA's compiled code and the Python process
+PER_CHANNEL_PIXEL = 200.0  # training: bytes per ODE-state pixel and network channel
+PER_LOSS_PIXEL = 9.5e3  # training: bytes per pixel of an image the loss compares (its feature pyramid)
+FORWARD_SHARE = 0.25  # sampling keeps no activations for a backward pass
+MARGIN = 1.25  # on everything but the runtime share
+
+
+class MemoryGuardError(ValueError):
+    """A size or frame count whose estimated memory exceeds what the machine has; one line."""
+
+
+def available_bytes() -> int | None:
+    """Memory the OS can give this process now (Linux ``MemAvailable``; else free physical pages), None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        import os
+
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _attention(cfg, size: int, backward: bool) -> float:
+    if not cfg.unet.attention:
+        return 0.0
+    tokens = (size / cfg.unet.multiple) ** 2
+    return cfg.unet.heads * tokens * tokens * 4.0 * (3 if backward else 1)
+
+
+def train_bytes(cfg, size: int | None = None) -> float:
+    """Estimated peak bytes of training ``cfg`` (at ``size`` instead of ``cfg.size`` if given, the crop scaled
+    alike)."""
+    size = size or cfg.size
+    ode = size if cfg.kind == "rgb" else max(1, round(cfg.crop * size / cfg.size))
+    channels = sum(cfg.unet.widths) + cfg.unet.channels
+    loss_pixels = size * size if cfg.kind == "rgb" else cfg.crops * ode * ode
+    frames = cfg.frames * size * size * 3 * 4 * 2  # the resized stack and its float64 decode
+    return RUNTIME + MARGIN * (ode * ode * channels * PER_CHANNEL_PIXEL + loss_pixels * PER_LOSS_PIXEL + frames
+                               + _attention(cfg, ode, backward=True))
+
+
+def sample_bytes(cfg, size: int, frames: int) -> float:
+    """Estimated peak bytes of sampling ``frames`` frames at ``size``: the forward solve plus every frame's maps and
+    renders held at once (16 float channels a pixel covers the svBRDF maps, normals and a render)."""
+    channels = sum(cfg.unet.widths) + cfg.unet.channels
+    held = frames * size * size * 16 * 4
+    return RUNTIME + MARGIN * (size * size * channels * PER_CHANNEL_PIXEL * FORWARD_SHARE + held
+                               + _attention(cfg, size, backward=False))
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.1f} GiB"
+
+
+def check_fits(need: float, what: str, largest: Callable[[int], float] | None = None, multiple: int = 1,
+               available: int | None = None) -> None:
+    """Refuse ``what`` where ``need`` bytes exceed the available memory; ``largest(s)`` (the need at size s) finds the
+    largest size, a multiple of ``multiple``, that fits."""
+    have = available_bytes() if available is None else available
+    if have is None or need <= have:
+        return
+    hint = ""
+    if largest is not None:
+        lo, hi = 0, 1
+        while largest(hi * multiple) <= have:
+            hi *= 2
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if largest(mid * multiple) <= have else (lo, mid)
+        hint = f"; the largest size that fits is {lo * multiple}" if lo else "; use fewer frames"
+    raise MemoryGuardError(f"{what} needs about {_gib(need)} of memory and this machine has {_gib(have)} available{hint}")
