@@ -10,6 +10,7 @@ Every failure is an :class:`ExportError` whose message is one line naming the fi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -69,10 +70,13 @@ def read_frame(path: str | Path) -> dict[str, Float[np.ndarray, "s s k"]]:
     if not path.is_file():
         raise ExportError(f"{path}: missing EXR frame")
     try:
-        with OpenEXR.File(str(path), separate_channels=True) as f:
+        with native_output_captured() as said, OpenEXR.File(str(path), separate_channels=True) as f:
             found = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
     except Exception as e:  # OpenEXR raises bare exceptions for truncated or corrupt files
-        raise ExportError(f"{path}: unreadable or truncated EXR ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ExportError(f"{path}: unreadable or truncated EXR ({why})") from None
+    if said:  # the library complained but returned data: a damaged file, not a frame to use
+        raise ExportError(f"{path}: unreadable or truncated EXR ({said[0][:120]})")
     missing = [c for c in CHANNELS if c not in found]
     if missing:
         raise ExportError(f"{path}: not an ndae svBRDF frame (missing channels {', '.join(missing[:4])})")
@@ -81,6 +85,38 @@ def read_frame(path: str | Path) -> dict[str, Float[np.ndarray, "s s k"]]:
         a = np.stack([found[f"{layer}.{c}"].astype(np.float32) for c in names], axis=-1)
         out[layer] = a[..., 0] if layer == "height" else a
     return out
+
+
+@contextlib.contextmanager
+def native_output_captured():
+    """Collect what OpenEXR prints (its C++ core on file descriptors 1 and 2, its binding through Python's
+    sys.stdout) instead of letting it interleave with ndae's own one-line messages; yields the list of lines,
+    filled on exit."""
+    import ctypes
+    import io
+    import sys
+    import tempfile
+
+    lines: list[str] = []
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved, py = [os.dup(1), os.dup(2)], (sys.stdout, sys.stderr)
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 1)
+        os.dup2(sink.fileno(), 2)
+        sys.stdout = sys.stderr = captured = io.StringIO()
+        try:
+            yield lines
+        finally:
+            ctypes.CDLL(None).fflush(None)  # C stdio buffers (std::cout shares them) go to the sink, not later
+            sys.stdout, sys.stderr = py
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            text = sink.read().decode(errors="replace") + captured.getvalue()
+            lines.extend(l for l in (l.split(": ", 1)[-1].strip() for l in text.splitlines()) if l)
 
 
 def write_manifest(folder: Path, manifest: dict[str, Any]) -> Path:

@@ -103,4 +103,5 @@ def read_video_frames(path: str | Path) -> np.ndarray:
     if proc.returncode != 0 or size is None:
         raise OSError(f"{path}: ffmpeg could not read the video")
     w, h = int(size.group(1)), int(size.group(2))
-    return np.frombuffer(proc.stdout, np.uint8).reshape(-1, h, w, 3)
+    n = len(proc.stdout) // (w * h * 3) if w * h else 0
+    return np.frombuffer(proc.stdout, np.uint8)[: n * w * h * 3].reshape(n, h, w, 3)

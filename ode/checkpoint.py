@@ -143,11 +143,23 @@ def load_checkpoint(path: Path, like: Any) -> tuple[dict[str, Any], Any]:
         raise RunError(f"{path}: no checkpoint")
     try:
         header, rest = _split(path.read_bytes())
+        _check_header(header)
         tree = eqx.tree_deserialise_leaves(io.BytesIO(rest), like)
     except Exception as e:
-        msg = str(e).splitlines()[0] if str(e) else e.__class__.__name__
-        raise RunError(f"{path}: corrupt or incompatible checkpoint ({msg})") from None
+        msg = str(e).splitlines()[0][:120] if str(e) else e.__class__.__name__
+        raise RunError(f"{path.name} in {path.parent}: corrupt or incompatible checkpoint ({msg})") from None
     return header, tree
+
+
+def _check_header(h: Any) -> None:
+    num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+    if not isinstance(h, dict):
+        raise ValueError("header is not an object")
+    if not (isinstance(h.get("iter"), int) and not isinstance(h["iter"], bool) and h["iter"] >= 0):
+        raise ValueError(f"bad iteration {h.get('iter')!r}")
+    for key in ("lr", "plateau_best", "plateau_iter", "t0"):
+        if not num(h.get(key)) or (key != "plateau_best" and not math.isfinite(h[key])):
+            raise ValueError(f"bad header field {key}={h.get(key)!r}")
 
 
 def read_config(run: Path) -> dict[str, Any]:
@@ -162,6 +174,20 @@ def read_config(run: Path) -> dict[str, Any]:
         raise RunError(f"{p}: not valid JSON ({e.msg} at line {e.lineno})") from None
     except ValueError as e:
         raise RunError(f"{p}: {e}") from None
+
+
+def load_config(run: Path):
+    """A run's :class:`ode.config.TrainConfig`, read, type-checked and checked for sizes the network can use; any
+    problem is a one-line :class:`RunError` naming the file and the field."""
+    from .config import TrainConfig
+
+    meta = read_config(run)
+    try:
+        cfg = TrainConfig.from_dict(meta)
+        cfg.check()
+    except ValueError as e:
+        raise RunError(f"{Path(run) / CONFIG}: not an ndae run config ({e})") from None
+    return cfg, meta
 
 
 def check_kind(run: Path, kind: str) -> dict[str, Any]:

@@ -120,24 +120,24 @@ class TrainConfig:
         return from_plain(cls, d)
 
     def check(self) -> None:
-        """One-line ValueErrors for sizes the network or the crop loss cannot use."""
+        """One-line ConfigErrors for sizes the network or the crop loss cannot use."""
         m = self.unet.multiple
         if self.kind not in ("rgb", "svbrdf"):
-            raise ValueError(f"kind '{self.kind}' is not rgb or svbrdf")
+            raise ConfigError(f"kind '{self.kind}' is not rgb or svbrdf")
         if self.size <= 0 or self.frames <= 0 or any(p.iters <= 0 or p.refresh < 1 for p in self.phases):
-            raise ValueError("size, frames and every phase's iterations and refresh rate must be positive")
+            raise ConfigError("size, frames and every phase's iterations and refresh rate must be positive")
         if not self.t_warmup < self.t_start < self.t_end:
-            raise ValueError(f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}")
+            raise ConfigError(f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}")
         if self.kind == "svbrdf":
             from .projection import map_channels
 
             if not 0 < self.crop <= self.size or self.crop % m:
-                raise ValueError(f"crop size {self.crop} must be a positive multiple of {m} and at most the frame "
+                raise ConfigError(f"crop size {self.crop} must be a positive multiple of {m} and at most the frame "
                                  f"size {self.size}")
             if self.unet.channels < map_channels(self.brdf) + 1:
-                raise ValueError(f"{self.unet.channels} latent channels cannot hold the {self.brdf} maps and a height")
+                raise ConfigError(f"{self.unet.channels} latent channels cannot hold the {self.brdf} maps and a height")
         elif self.size % m:
-            raise ValueError(f"size {self.size} must be a multiple of {m} for this network")
+            raise ConfigError(f"size {self.size} must be a multiple of {m} for this network")
 
     def with_iters(self, iters: int) -> "TrainConfig":
         """Scale every phase so that they add up to ``iters`` (at least one iteration each)."""

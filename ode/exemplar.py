@@ -125,15 +125,12 @@ def _read_animation(path: Path) -> list[np.ndarray]:
 
 
 def _read_video(path: Path) -> list[np.ndarray]:
-    import imageio.v3 as iio
+    from export.media import read_video_frames
 
     try:
-        frames = [_to_float_rgb(np.asarray(f), f"{path}") for f in iio.imiter(path, plugin="FFMPEG")]
-    except ExemplarError:
-        raise
-    except Exception as e:
-        raise ExemplarError(f"{path}: not a readable video ({e.__class__.__name__})") from None
-    return frames
+        return [_to_float_rgb(f, f"{path}") for f in read_video_frames(path)]
+    except OSError:
+        raise ExemplarError(f"{path}: not a readable video") from None
 
 
 def _read_timestamps(path: Path, n: int) -> np.ndarray:

@@ -16,7 +16,7 @@ from jaxtyping import Array, Float
 
 import renderer
 
-from .checkpoint import CHECKPOINT, load_checkpoint, read_config, RunError
+from .checkpoint import CHECKPOINT, RunError, load_checkpoint, load_config
 from .config import TrainConfig
 from .projection import make_variant
 from .solve import check_solve, solve
@@ -36,11 +36,7 @@ class LoadedRun:
 def load_run(run_dir: str | Path, features=None) -> LoadedRun:
     """A run folder's config and latest checkpoint. ``features`` is only needed to evaluate losses."""
     run = Path(run_dir)
-    meta = read_config(run)
-    try:
-        cfg = TrainConfig.from_dict(meta)
-    except (KeyError, TypeError, ValueError) as e:
-        raise RunError(f"{run / 'config.json'}: not an ndae run config ({e})") from None
+    cfg, meta = load_config(run)
     variant = make_variant(cfg, features)
     like = state_template(variant, cfg, make_optimizer(cfg.lr))
     header, state = load_checkpoint(run / CHECKPOINT, like)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import collections
 import io
 import pickle
+import struct
 import zipfile
 from pathlib import Path
 
@@ -33,6 +34,17 @@ class _StorageType:
 
 
 def _strided_copy(arr: np.ndarray, offset, size, stride, *_args) -> np.ndarray:
+    """The tensor ``arr[offset + sum(i * stride)]`` for every index below ``size``, checked to lie inside ``arr``: a
+    crafted file must not make numpy read memory outside the storage."""
+    ints = lambda v: isinstance(v, int) and not isinstance(v, bool)
+    if not (isinstance(arr, np.ndarray) and ints(offset) and isinstance(size, tuple) and isinstance(stride, tuple)
+            and len(size) == len(stride) and all(map(ints, size + stride))):
+        raise pickle.UnpicklingError("malformed tensor description")
+    if offset < 0 or any(n < 0 for n in size) or any(st < 0 for st in stride):
+        raise pickle.UnpicklingError("negative tensor offset, size or stride")
+    last = offset + sum((n - 1) * st for n, st in zip(size, stride)) if all(size) else offset - 1
+    if last >= len(arr):
+        raise pickle.UnpicklingError(f"tensor reaches element {max(last, offset)} of a storage of {len(arr)}")
     if len(size) == 0:
         return np.array(arr[offset])
     itemsize = arr.dtype.itemsize
@@ -138,7 +150,13 @@ def _rebuild_tensor(storage, *args):
 def load_state_dict(path: str | Path) -> dict[str, np.ndarray]:
     """All tensors of a torch state dict file as numpy arrays (zip or legacy format)."""
     path = Path(path)
-    result = _load_zip(path) if zipfile.is_zipfile(path) else _load_legacy(path)
+    try:
+        result = _load_zip(path) if zipfile.is_zipfile(path) else _load_legacy(path)
+    except pickle.UnpicklingError:
+        raise
+    except (OSError, EOFError, ValueError, TypeError, KeyError, IndexError, AttributeError, zipfile.BadZipFile,
+            struct.error, OverflowError, MemoryError, RecursionError) as e:  # what a damaged stream can raise
+        raise pickle.UnpicklingError(f"not a readable torch file ({e.__class__.__name__}: {str(e)[:80]})") from None
     if not isinstance(result, dict):
         raise pickle.UnpicklingError(f"expected a state dict, got {type(result).__name__}")
     return dict(result)

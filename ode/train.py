@@ -27,7 +27,7 @@ import optax
 
 from . import __version__
 from .checkpoint import (
-    CHECKPOINT, CONFIG, LOG, RunError, RunLock, check_kind, checkpoint_iteration, load_checkpoint,
+    CHECKPOINT, CONFIG, LOG, RunError, RunLock, check_kind, checkpoint_iteration, load_checkpoint, load_config,
     remove_stale_temporaries, save_checkpoint, truncate_log, write_json,
 )
 from .config import TrainConfig
@@ -158,20 +158,17 @@ def train(
         raise RunError(f"--out {run}: is a file, not a run folder")
     if resume:
         saved = check_kind(run, cfg.kind)
-        try:
-            cfg = TrainConfig.from_dict(saved)  # a resumed run keeps its own config ...
-        except ValueError as e:
-            raise RunError(f"{run / CONFIG}: not an ndae run config ({e})") from None
+        cfg, _ = load_config(run)  # a resumed run keeps its own config ...
         if extend_to:
             cfg = cfg.extended_to(extend_to)  # ... lengthened on request
         saved_exemplar = saved.get("exemplar")
         if saved_exemplar is not None:
-            if exemplar_path is not None and Path(exemplar_path).resolve() != Path(saved_exemplar):
-                print(f"ndae: --resume trains on the run's own exemplar {saved_exemplar} (from {CONFIG}), not "
-                      f"{exemplar_path}", file=sys.stderr)
             if not Path(saved_exemplar).exists():
                 raise RunError(f"{saved_exemplar}: the run's exemplar (path from {run / CONFIG}) no longer exists; "
                                f"move it back, or edit 'exemplar' in {CONFIG}")
+            if exemplar_path is not None and Path(exemplar_path).resolve() != Path(saved_exemplar):
+                print(f"ndae: --resume trains on the run's own exemplar {saved_exemplar} (from {CONFIG}), not "
+                      f"{exemplar_path}", file=sys.stderr)
             exemplar_path = saved_exemplar
     elif (run / CONFIG).exists():
         raise RunError(f"{run}: already holds a run; pass --resume to continue it or choose another --out")

@@ -15,10 +15,9 @@ def sample_setup(a):
     cfg = loaded.config
     size = a.size or cfg.size
     n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
-    times = frame_times(cfg, n, warmup=getattr(a, "warmup", False))
-    check_fits(sample_bytes(cfg, size, len(times)), f"{len(times)} frames at {size}x{size}",
-               lambda s: sample_bytes(cfg, s, len(times)), cfg.unet.multiple)
-    return loaded, size, times
+    check_fits(sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n),
+               cfg.unet.multiple)
+    return loaded, size, frame_times(cfg, n, warmup=getattr(a, "warmup", False))
 
 
 def write_sequence(images, out, sub: str, video: str | None, fps: float) -> None:

@@ -204,10 +204,11 @@ def cmd_render(a) -> dict:
         _, light = parse_light(a.light)
         scene, encode = FlashSequence(size, manifest["light_intensity"], res=res[0], spp=spp), tonemap
         render = lambda maps, i: scene.render(maps, light, seed=i)
+    frames = [read_frame(folder / manifest["frames"][i]["file"]) for i in picks]  # a damaged frame fails before any work
     tic = time.perf_counter()
     images = []
-    for i in tqdm(picks, desc=f"render {a.scene} ({variant})", unit="frame", dynamic_ncols=True):
-        images.append(encode(render(read_frame(folder / manifest["frames"][i]["file"]), int(i))))
+    for i, maps in zip(tqdm(picks, desc=f"render {a.scene} ({variant})", unit="frame", dynamic_ncols=True), frames):
+        images.append(encode(render(maps, int(i))))
     seconds = time.perf_counter() - tic
     images = np.stack(images)
     from PIL import Image
