@@ -12,6 +12,7 @@ import json
 import math
 import os
 import struct
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -144,7 +145,9 @@ def load_checkpoint(path: Path, like: Any) -> tuple[dict[str, Any], Any]:
     try:
         header, rest = _split(path.read_bytes())
         _check_header(header)
-        tree = eqx.tree_deserialise_leaves(io.BytesIO(rest), like)
+        with warnings.catch_warnings():  # numpy's notes on a damaged array header: the error below says it all
+            warnings.simplefilter("ignore")
+            tree = eqx.tree_deserialise_leaves(io.BytesIO(rest), like)
     except Exception as e:
         msg = str(e).splitlines()[0][:120] if str(e) else e.__class__.__name__
         raise RunError(f"{path.name} in {path.parent}: corrupt or incompatible checkpoint ({msg})") from None

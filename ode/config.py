@@ -120,12 +120,33 @@ class TrainConfig:
         return from_plain(cls, d)
 
     def check(self) -> None:
-        """One-line ConfigErrors for sizes the network or the crop loss cannot use."""
+        """One-line ConfigErrors for values out of range, and sizes the network or the crop loss cannot use."""
+        choices = {"kind": ("rgb", "svbrdf"), "distance": ("swd", "gram"), "brdf": ("anisotropic", "isotropic"),
+                   "features": ("auto", "vgg19", "random", "pca"), "fallback_features": ("random", "pca")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        losses = ("global",) if self.kind == "rgb" else ("init", "local")
+        if not self.phases or any(p.loss not in losses for p in self.phases):
+            raise ConfigError(f"field 'phases' must list at least one phase, each with a loss of {', '.join(losses)}")
+        positive = {"size": self.size, "frames": self.frames, "lr": self.lr, "lr_min": self.lr_min,
+                    "plateau_patience": self.plateau_patience, "eval_every": self.eval_every,
+                    "checkpoint_every": self.checkpoint_every, "rtol": self.rtol, "atol": self.atol,
+                    "max_steps": self.max_steps, "noise_std": self.noise_std, "crops": self.crops,
+                    "unet.channels": self.unet.channels, "unet.heads": self.unet.heads,
+                    "unet.head_dim": self.unet.head_dim}
+        positive.update({f"phases[{i}].iters": p.iters for i, p in enumerate(self.phases)})
+        positive.update({f"phases[{i}].refresh": p.refresh for i, p in enumerate(self.phases)})
+        positive.update({f"unet.widths[{i}]": w for i, w in enumerate(self.unet.widths)})
+        for name, v in positive.items():
+            if not v > 0:
+                raise ConfigError(f"field '{name}' must be positive, got {v!r}")
+        if not self.unet.widths or any(p.lr is not None and not p.lr > 0 for p in self.phases):
+            raise ConfigError("field 'unet.widths' must list at least one width, and a phase's lr must be positive")
+        for name in ("penalty_weight", "kinetic", "height_weight"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"field '{name}' must not be negative")
         m = self.unet.multiple
-        if self.kind not in ("rgb", "svbrdf"):
-            raise ConfigError(f"kind '{self.kind}' is not rgb or svbrdf")
-        if self.size <= 0 or self.frames <= 0 or any(p.iters <= 0 or p.refresh < 1 for p in self.phases):
-            raise ConfigError("size, frames and every phase's iterations and refresh rate must be positive")
         if not self.t_warmup < self.t_start < self.t_end:
             raise ConfigError(f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}")
         if self.kind == "svbrdf":

@@ -10,7 +10,6 @@ from __future__ import annotations
 import collections
 import io
 import pickle
-import struct
 import zipfile
 from pathlib import Path
 
@@ -154,8 +153,7 @@ def load_state_dict(path: str | Path) -> dict[str, np.ndarray]:
         result = _load_zip(path) if zipfile.is_zipfile(path) else _load_legacy(path)
     except pickle.UnpicklingError:
         raise
-    except (OSError, EOFError, ValueError, TypeError, KeyError, IndexError, AttributeError, zipfile.BadZipFile,
-            struct.error, OverflowError, MemoryError, RecursionError) as e:  # what a damaged stream can raise
+    except Exception as e:  # a damaged file can fail anywhere (zip, zlib, pickle opcodes, numpy): all one error
         raise pickle.UnpicklingError(f"not a readable torch file ({e.__class__.__name__}: {str(e)[:80]})") from None
     if not isinstance(result, dict):
         raise pickle.UnpicklingError(f"expected a state dict, got {type(result).__name__}")

@@ -54,6 +54,9 @@ def parse_light(spec: str) -> tuple[str, tuple[float, float]]:
         return spec, LIGHTS[spec]
     try:
         x, y = (float(v) for v in spec.split(","))
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError
     except ValueError:
-        raise ValueError(f"light '{spec}': use one of {', '.join(LIGHTS)} or X,Y (a position in the z = 1 plane)") from None
+        raise ValueError(f"light '{spec}': use one of {', '.join(LIGHTS)} or X,Y (finite numbers: a position in the "
+                         f"z = 1 plane)") from None
     return f"x{x:+.3f}_y{y:+.3f}", (x, y)

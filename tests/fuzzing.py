@@ -7,7 +7,9 @@ raises ndae's own error type: never another exception, never a hang past the dea
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import pickle
 import struct
@@ -257,7 +259,8 @@ def target_exemplar(fx: Fixtures) -> Callable:
             path = where / f"exemplar{c[0]}"
             path.write_bytes(c[1])
         try:
-            ex = load_exemplar(path, 8, 6, 0.0, 1.0)
+            with contextlib.redirect_stderr(io.StringIO()):  # the small-frames warning, expected for most cases
+                ex = load_exemplar(path, 8, 6, 0.0, 1.0)
         except ExemplarError as e:
             assert "\n" not in str(e) and str(e)
             return

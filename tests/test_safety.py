@@ -148,6 +148,8 @@ CASES = {
     "sample: zero fps": lambda t, r, g: (["sample", r, "--out", t / "s", "--fps", "0"], "--fps"),
     "sample: frames beyond memory": lambda t, r, g: (["sample", r, "--out", t / "s", "--frames", "100000000"],
                                                      "needs about"),
+    "relight: a light that is not finite": lambda t, r, g: (["relight", r, "--out", t / "x", "--light", "nan,0"],
+                                                            "finite numbers"),
     "export: an RGB run": lambda t, r, g: (["export", r, "--out", t / "x"], "needs an svBRDF run"),
     "relight: an RGB run": lambda t, r, g: (["relight", r, "--out", t / "x"], "needs an svBRDF run"),
     "render: neither run nor export": lambda t, r, g: ((t / "e").mkdir() or ["render", t / "e", "--out", t / "v.mp4"],
