@@ -42,6 +42,7 @@ def measure(channels: int, size: int) -> dict:
     x = jax.random.normal(jax.random.PRNGKey(1), (size, size, channels))
     row = {"channels": channels, "size": size}
     for name, conv in (("xla", _xla_conv), ("ndae", conv_valid)):
+
         def layer(x, w, conv=conv):
             return jnp.tanh(conv(jnp.pad(x, ((1, 1), (1, 1), (0, 0)), mode="wrap"), w))
 
@@ -69,8 +70,10 @@ def main() -> None:
     print(f"device: {jax.devices()[0]}; gradient of 8 chained 3x3 convs (seconds, median of 5)")
     print("channels | size | XLA in scan | XLA unrolled | ndae in scan | ndae unrolled | speed-up in scan")
     for r in rows:
-        print(f"{r['channels']} | {r['size']}^2 | {r['xla_scan_s']:.4f} | {r['xla_unrolled_s']:.4f} | "
-              f"{r['ndae_scan_s']:.4f} | {r['ndae_unrolled_s']:.4f} | {r['xla_scan_s'] / r['ndae_scan_s']:.1f}x")
+        print(
+            f"{r['channels']} | {r['size']}^2 | {r['xla_scan_s']:.4f} | {r['xla_unrolled_s']:.4f} | "
+            f"{r['ndae_scan_s']:.4f} | {r['ndae_unrolled_s']:.4f} | {r['xla_scan_s'] / r['ndae_scan_s']:.1f}x"
+        )
 
 
 if __name__ == "__main__":

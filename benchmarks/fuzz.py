@@ -32,11 +32,15 @@ def main() -> int:
         for name in a.target:
             rows.append(fuzzing.run_target(name, fx, a.examples, seed=a.seed))
             r = rows[-1]
-            print(f"{r['target']:12s} {r['cases']:7d} cases {r['seconds']:8.1f} s {r['cases'] / r['seconds']:8.0f}/s",
-                  flush=True)
+            print(
+                f"{r['target']:12s} {r['cases']:7d} cases {r['seconds']:8.1f} s {r['cases'] / r['seconds']:8.0f}/s",
+                flush=True,
+            )
     total = sum(r["cases"] for r in rows)
-    print(f"{'all':12s} {total:7d} cases {sum(r['seconds'] for r in rows):8.1f} s; no reader raised anything but its "
-          f"own error type, and no fuzzed pickle ran code")
+    print(
+        f"{'all':12s} {total:7d} cases {sum(r['seconds'] for r in rows):8.1f} s; no reader raised anything but its "
+        f"own error type, and no fuzzed pickle ran code"
+    )
     return 0
 
 

@@ -33,10 +33,19 @@ cfg = dataclasses.replace(cfg, size=size, **({"crop": size // 2} if kind == "svb
 train(sys.argv[5], sys.argv[6], dataclasses.replace(cfg, eval_every=iters), progress=False)
 print("RSS", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
 """
-EXEMPLARS = {"rgb": ROOT / "pipeline" / "data" / "rusting_steel.webp",
-             "svbrdf": ROOT / "pipeline" / "data" / "copper_patinating.webp"}
-ROWS = [("rgb", "quick", 32), ("rgb", "quick", 64), ("rgb", "quick", 128), ("svbrdf", "quick", 64),
-        ("svbrdf", "quick", 128), ("rgb", "paper", 32), ("rgb", "paper", 64)]
+EXEMPLARS = {
+    "rgb": ROOT / "pipeline" / "data" / "rusting_steel.webp",
+    "svbrdf": ROOT / "pipeline" / "data" / "copper_patinating.webp",
+}
+ROWS = [
+    ("rgb", "quick", 32),
+    ("rgb", "quick", 64),
+    ("rgb", "quick", 128),
+    ("svbrdf", "quick", 64),
+    ("svbrdf", "quick", 128),
+    ("rgb", "paper", 32),
+    ("rgb", "paper", 64),
+]
 
 
 def main() -> int:
@@ -46,9 +55,23 @@ def main() -> int:
     print(f"{'kind':7s} {'preset':6s} {'size':>5s} {'measured GB':>12s} {'estimate GB':>12s} {'ratio':>6s}")
     for kind, name, size in ROWS:
         with tempfile.TemporaryDirectory() as d:
-            r = subprocess.run([sys.executable, "-c", CHILD, kind, name, str(size), str(a.iters), str(EXEMPLARS[kind]),
-                                str(Path(d) / "run")], capture_output=True, text=True, cwd=ROOT,
-                               env={**os.environ, "NDAE_OFFLINE": "1"})
+            r = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    CHILD,
+                    kind,
+                    name,
+                    str(size),
+                    str(a.iters),
+                    str(EXEMPLARS[kind]),
+                    str(Path(d) / "run"),
+                ],
+                capture_output=True,
+                text=True,
+                cwd=ROOT,
+                env={**os.environ, "NDAE_OFFLINE": "1"},
+            )
         if r.returncode:
             print(f"{kind} {name} {size}: failed: {r.stderr.strip().splitlines()[-1]}")
             continue

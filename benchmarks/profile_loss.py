@@ -1,4 +1,4 @@
-"""Where a training iteration's time goes on this CPU: the profile behind the fast paths (issue: performance).
+"""Where a training iteration's time goes on this CPU: the profile behind the fast paths.
 
 Times (median, after a warm-up call) the pieces of a paper-size iteration, each next to the straightforward way:
 the column sort of the SWD (XLA's sort vs NumPy's through ``ode.sorting``), the SWD loss of one image over the
@@ -23,7 +23,6 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 def _time(f, *args, n=5) -> float:
     """Median seconds of ``n`` calls of jitted ``f`` after a first (compiling) call."""
     import jax
-
     import speed
 
     jf = jax.jit(f)
@@ -40,8 +39,8 @@ def main() -> None:
     import equinox as eqx
     import jax
     import jax.numpy as jnp
-
     import speed
+
     from ode.losses import sliced_wasserstein
     from ode.sorting import sort_last
 
@@ -50,11 +49,17 @@ def main() -> None:
     rows = []
 
     x = jax.random.normal(jax.random.PRNGKey(0), (64, s * s))
-    rows.append((f"sort (64, {s * s}) along the last axis", _time(lambda x: jnp.sort(x, axis=-1), x),
-                 _time(sort_last, x)))
+    rows.append(
+        (f"sort (64, {s * s}) along the last axis", _time(lambda x: jnp.sort(x, axis=-1), x), _time(sort_last, x))
+    )
     g = jax.random.normal(jax.random.PRNGKey(1), x.shape)
-    rows.append(("  its gradient", _time(jax.grad(lambda x: jnp.sum(jnp.sort(x, axis=-1) * g)), x),
-                 _time(jax.grad(lambda x: jnp.sum(sort_last(x) * g)), x)))
+    rows.append(
+        (
+            "  its gradient",
+            _time(jax.grad(lambda x: jnp.sum(jnp.sort(x, axis=-1) * g)), x),
+            _time(jax.grad(lambda x: jnp.sum(sort_last(x) * g)), x),
+        )
+    )
 
     img = jax.random.uniform(jax.random.PRNGKey(0), (s, s, 3))
     tgt = jax.random.uniform(jax.random.PRNGKey(1), (s, s, 3))

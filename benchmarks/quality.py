@@ -32,20 +32,35 @@ from ode.sample import frame_times, load_run, sample_images  # noqa: E402
 from ode.train import train  # noqa: E402
 from pipeline.cli import _positive  # noqa: E402
 
-COLUMNS = [("time_order", "order"), ("structure", "struct"), ("first_patch", "p0"), ("first_gradient_ratio", "g0"),
-           ("change", "change"), ("colour_path", "colour"), ("gram", "Gram"), ("swd", "SWD"),
-           ("non_straightness", "non-str"), ("solver_steps", "steps"), ("train_s", "train s"),
-           ("steps_per_iter_last", "steps/it")]
+COLUMNS = [
+    ("time_order", "order"),
+    ("structure", "struct"),
+    ("first_patch", "p0"),
+    ("first_gradient_ratio", "g0"),
+    ("change", "change"),
+    ("colour_path", "colour"),
+    ("gram", "Gram"),
+    ("swd", "SWD"),
+    ("non_straightness", "non-str"),
+    ("solver_steps", "steps"),
+    ("train_s", "train s"),
+    ("steps_per_iter_last", "steps/it"),
+]
 
 
 def scores(features, frames: np.ndarray, exemplar: np.ndarray) -> dict:
     r = realism(features, frames, exemplar)
-    return {**figures(frames, exemplar).to_dict(), "gram": r["gram"], "swd": r["swd"],
-            "non_straightness": non_straightness(features, frames)}
+    return {
+        **figures(frames, exemplar).to_dict(),
+        "gram": r["gram"],
+        "swd": r["swd"],
+        "non_straightness": non_straightness(features, frames),
+    }
 
 
-def train_and_score(exemplar: str, kind: str, preset_name: str, seed: int, iters: int | None, out: Path,
-                    features) -> tuple[dict, np.ndarray]:
+def train_and_score(
+    exemplar: str, kind: str, preset_name: str, seed: int, iters: int | None, out: Path, features
+) -> tuple[dict, np.ndarray]:
     cfg = dataclasses.replace(preset(kind, preset_name), seed=seed)
     if iters:
         cfg = cfg.with_iters(iters)
@@ -60,10 +75,17 @@ def train_and_score(exemplar: str, kind: str, preset_name: str, seed: int, iters
     tic = time.perf_counter()
     frames, steps = sample_images(loaded, cfg.size, frame_times(cfg, n), seed=1)
     ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end).frames
-    row = {"exemplar": Path(exemplar).stem, "method": f"ndae {kind} {preset_name}", "seed": seed,
-           "iters": len(log), "train_s": round(train_s, 1), "sample_s": round(time.perf_counter() - tic, 1),
-           "solver_steps": steps, "steps_per_iter_last": float(np.median([r["steps"] for r in log[-50:]])),
-           **scores(features, frames, ex)}
+    row = {
+        "exemplar": Path(exemplar).stem,
+        "method": f"ndae {kind} {preset_name}",
+        "seed": seed,
+        "iters": len(log),
+        "train_s": round(train_s, 1),
+        "sample_s": round(time.perf_counter() - tic, 1),
+        "solver_steps": steps,
+        "steps_per_iter_last": float(np.median([r["steps"] for r in log[-50:]])),
+        **scores(features, frames, ex),
+    }
     return row, ex
 
 
@@ -87,8 +109,13 @@ def main() -> None:
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
         name = Path(exemplar).stem
-        rows.append({"exemplar": name, "method": "static (frame 0 repeated)",
-                     **scores(features, np.repeat(ex[:1], len(ex), axis=0), ex)})
+        rows.append(
+            {
+                "exemplar": name,
+                "method": "static (frame 0 repeated)",
+                **scores(features, np.repeat(ex[:1], len(ex), axis=0), ex),
+            }
+        )
         if a.framewise:
             from export.outdir import OutputFolder
             from ode.framewise import framewise, load_framewise
@@ -97,8 +124,14 @@ def main() -> None:
             shutil.rmtree(folder, ignore_errors=True)
             with OutputFolder.open(folder, "baseline") as out:
                 info = framewise(exemplar, out, size=ex.shape[1], frames=len(ex), progress=False)
-            rows.append({"exemplar": name, "method": "frame-wise", "train_s": info["seconds"],
-                         **scores(features, load_framewise(folder)[1], ex)})
+            rows.append(
+                {
+                    "exemplar": name,
+                    "method": "frame-wise",
+                    "train_s": info["seconds"],
+                    **scores(features, load_framewise(folder)[1], ex),
+                }
+            )
     if a.json:
         print(json.dumps(rows, indent=2))
         return

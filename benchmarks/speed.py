@@ -1,4 +1,4 @@
-"""Training and synthesis speed of the paper networks (RGB, svBRDF) on this machine (issue: performance).
+"""Training and synthesis speed of the paper networks (RGB, svBRDF) on this machine.
 
 Per size: median seconds of a refresh iteration (noise at t_I -> t_S) and a generation iteration (t_S -> t_S + 1),
 per loss (RGB: global; svBRDF: init and local, at crop size with 2x frames and the paper's 36 crops), solver steps
@@ -11,7 +11,7 @@ Fields: ``fresh`` (the zero head of a new network: fewest steps), ``realistic`` 
 takes 15-20 steps), or a trained run's checkpoint with ``--run``. ``--naive`` adds training rows for the first field
 computed the straightforward way (XLA's own convolution gradients and ``jnp.sort``), the
 baseline this project's fast paths are measured against in the same run. The last table puts the fresh-field rows
-next to the issue's figures for the authors' implementation on a machine like this one (2 cores), and its targets.
+next to measured figures for the authors' implementation on a machine like this one (2 cores), and its targets.
 Each configuration runs in its own process so that peak memory is its own.
 
     python benchmarks/speed.py [--kind rgb|svbrdf] [--sizes 32 64 128] [--synth 128 256 512] [--run RUN]
@@ -79,7 +79,11 @@ def _model(kind: str, field: str, run: str | None, features: str = "vgg19-shape"
         return loaded.config, loaded.variant, loaded.model
     model = variant.init_model(cfg.unet, jax.random.PRNGKey(0))
     if field == "realistic":
-        w = jax.random.normal(jax.random.PRNGKey(1), model.field.head.weight.shape) * REALISTIC_HEAD_SCALE / cfg.unet.widths[0] ** 0.5
+        w = (
+            jax.random.normal(jax.random.PRNGKey(1), model.field.head.weight.shape)
+            * REALISTIC_HEAD_SCALE
+            / cfg.unet.widths[0] ** 0.5
+        )
         model = eqx.tree_at(lambda m: m.field.head.weight, model, w)
     return cfg, variant, model
 
@@ -123,7 +127,8 @@ def _nfe(steps: int) -> int:
 
 
 def _iteration_gflop(variant, model, loss: str, z, target) -> tuple[float, float]:
-    """(UNet forward+backward, loss value+gradient) GFLOP, counted like the issue: the straightforward code's operations
+    """(UNet forward+backward, loss value+gradient) GFLOP, counted as for the baseline: the straightforward code's
+    operations
     (the fast paths do the same work in other ways), the loss with respect to the state and the model's own scalars,
     an svBRDF loss as one crop (or shuffle) times the number of crops."""
     import dataclasses
@@ -140,8 +145,9 @@ def _iteration_gflop(variant, model, loss: str, z, target) -> tuple[float, float
 
     crops = getattr(variant, "crops", 1)
     one = dataclasses.replace(variant, crops=1) if crops > 1 else variant
-    loss_grad = jax.value_and_grad(lambda p, z: one.loss(loss, eqx.combine(p, static), z, target, jax.random.PRNGKey(3)),
-                                   argnums=(0, 1))
+    loss_grad = jax.value_and_grad(
+        lambda p, z: one.loss(loss, eqx.combine(p, static), z, target, jax.random.PRNGKey(3)), argnums=(0, 1)
+    )
     with _naive_paths():
         return _gflop(field_vjp, params, z), crops * _gflop(loss_grad, params, z)
 
@@ -170,8 +176,12 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
     for loss in ("global",) if kind == "rgb" else ("init", "local"):
         unet_gflop, loss_gflop = _iteration_gflop(variant, model, loss, z, target)
         for name, (t0, t1) in {"refresh": (cfg.t_warmup, cfg.t_start), "generation": (0.0, 1.0)}.items():
-            first, med, out = _timed(lambda: step(variant, loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1),
-                                                  target, jax.random.PRNGKey(2)))
+
+            def call(loss=loss, t0=t0, t1=t1):
+                key = jax.random.PRNGKey(2)
+                return step(variant, loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1), target, key)
+
+            first, med, out = _timed(call)
             key, steps = f"{loss}_{name}", int(out[4])
             row[f"{key}_s"], row[f"{key}_steps"], row[f"{key}_nfe"] = round(med, 4), steps, _nfe(steps)
             row[f"{key}_compile_s"] = round(first - med, 2)
@@ -192,12 +202,22 @@ def one_synth(kind: str, size: int, field: str, run: str | None, features: str) 
     cfg, variant, model = _model(kind, field, run)
     times = jax.numpy.asarray(np.linspace(cfg.t_start, cfg.t_end, 100).astype(np.float32))
     z0 = jax.random.normal(jax.random.PRNGKey(0), (size, size, cfg.unet.channels))
-    first, med, out = _timed(lambda: _trajectory(model, z0, cfg.t_warmup, cfg.t_end, times, cfg.rtol, cfg.atol, 8192), n=1)
+    first, med, out = _timed(
+        lambda: _trajectory(model, z0, cfg.t_warmup, cfg.t_end, times, cfg.rtol, cfg.atol, 8192), n=1
+    )
     steps = int(out[1])
-    return {"what": "synth", "kind": kind, "size": size, "field": field, "seconds": round(med, 3),
-            "compile_s": round(first - med, 2), "steps": steps, "fps": round(100 / med, 1),
-            "nfe_per_frame": round(_nfe(steps) / 100, 2),
-            "peak_rss_gb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)}
+    return {
+        "what": "synth",
+        "kind": kind,
+        "size": size,
+        "field": field,
+        "seconds": round(med, 3),
+        "compile_s": round(first - med, 2),
+        "steps": steps,
+        "fps": round(100 / med, 1),
+        "nfe_per_frame": round(_nfe(steps) / 100, 2),
+        "peak_rss_gb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2),
+    }
 
 
 def _field(r) -> str:
@@ -213,24 +233,39 @@ def _train_cells(r):
     for loss in _losses(r):
         k = f"{loss}_refresh", f"{loss}_generation"
         floor = max(r[f"{x}_gflop"] / r["matmul_gflops"] for x in k)
-        cells += [f"{loss}: {r[k[0] + '_s']} / {r[k[1] + '_s']}", f"{r[k[0] + '_steps']}/{r[k[0] + '_nfe']} / "
-                  f"{r[k[1] + '_steps']}/{r[k[1] + '_nfe']}", f"{r[k[0] + '_gflop']} / {r[k[1] + '_gflop']}",
-                  f"{max(r[x + '_s'] for x in k) / floor:.1f}x"]
+        cells += [
+            f"{loss}: {r[k[0] + '_s']} / {r[k[1] + '_s']}",
+            f"{r[k[0] + '_steps']}/{r[k[0] + '_nfe']} / {r[k[1] + '_steps']}/{r[k[1] + '_nfe']}",
+            f"{r[k[0] + '_gflop']} / {r[k[1] + '_gflop']}",
+            f"{max(r[x + '_s'] for x in k) / floor:.1f}x",
+        ]
     return cells + [r[f"{_losses(r)[0]}_refresh_compile_s"], r["peak_rss_gb"], r["features"]]
 
 
 _TABLES = {
-    "train": ("training iteration: median seconds of 3 after the first call (refresh / generation), solver steps/NFE, "
-              "GFLOP counted by XLA, time / (GFLOP at this CPU's matmul rate)",
-              "kind, ODE size | field | per loss: seconds | steps/NFE | GFLOP | x limit | compile s | peak RSS GB | "
-              "features", _train_cells),
-    "synth": ("whole trajectory t_I..t_E, 100 frames",
-              "kind, size | field | seconds | steps | frames/s | NFE/frame | compile s | peak RSS GB",
-              lambda r: [f"{r['kind']} {r['size']}^2", _field(r), r["seconds"], r["steps"], r["fps"], r["nfe_per_frame"],
-                         r["compile_s"], r["peak_rss_gb"]]),
+    "train": (
+        "training iteration: median seconds of 3 after the first call (refresh / generation), solver steps/NFE, "
+        "GFLOP counted by XLA, time / (GFLOP at this CPU's matmul rate)",
+        "kind, ODE size | field | per loss: seconds | steps/NFE | GFLOP | x limit | compile s | peak RSS GB | features",
+        _train_cells,
+    ),
+    "synth": (
+        "whole trajectory t_I..t_E, 100 frames",
+        "kind, size | field | seconds | steps | frames/s | NFE/frame | compile s | peak RSS GB",
+        lambda r: [
+            f"{r['kind']} {r['size']}^2",
+            _field(r),
+            r["seconds"],
+            r["steps"],
+            r["fps"],
+            r["nfe_per_frame"],
+            r["compile_s"],
+            r["peak_rss_gb"],
+        ],
+    ),
 }
 
-# The issue's figures for the authors' implementation on a machine like this one (2 cores, jax 0.10.2, VGG-19,
+# Measured figures for the authors' implementation on a machine like this one (2 cores, jax 0.10.2, VGG-19,
 # fresh field, median after warm-up), and its targets: (what, kind, size, row key) -> (baseline, target).
 BASELINE = {
     ("training iteration s", "rgb", 128, "global"): (27.7, 5.0),
@@ -247,7 +282,7 @@ BASELINE = {
 
 
 def compare(rows: list[dict]) -> list[dict]:
-    """Fresh-field rows next to the issue's baseline and targets."""
+    """Fresh-field rows next to the authors' implementation's figures and the targets."""
     out = []
     for (what, kind, size, loss), (base, target) in BASELINE.items():
         for r in rows:
@@ -256,21 +291,35 @@ def compare(rows: list[dict]) -> list[dict]:
             if what == "trajectory s" and r["what"] == "synth":
                 ours = r["seconds"]
             elif r["what"] == "train" and f"{loss}_refresh_s" in r:
-                ours = {"training iteration s": max(r[f"{loss}_refresh_s"], r[f"{loss}_generation_s"]),
-                        "first call s": r[f"{loss}_refresh_compile_s"] + r[f"{loss}_refresh_s"],
-                        "peak memory GB": r["peak_rss_gb"]}.get(what)
+                ours = {
+                    "training iteration s": max(r[f"{loss}_refresh_s"], r[f"{loss}_generation_s"]),
+                    "first call s": r[f"{loss}_refresh_compile_s"] + r[f"{loss}_refresh_s"],
+                    "peak memory GB": r["peak_rss_gb"],
+                }.get(what)
             else:
                 continue
-            out.append({"what": what, "kind": kind, "size": size, "loss": loss, "ours": ours, "baseline": base,
-                        "speed-up": round(base / ours, 1), "target": target,
-                        "met": None if target is None else ours <= target, "features": r.get("features")})
+            out.append(
+                {
+                    "what": what,
+                    "kind": kind,
+                    "size": size,
+                    "loss": loss,
+                    "ours": ours,
+                    "baseline": base,
+                    "speed-up": round(base / ours, 1),
+                    "target": target,
+                    "met": None if target is None else ours <= target,
+                    "features": r.get("features"),
+                }
+            )
     return out
 
 
 def _subprocess(args: list[str]) -> dict:
     what, size, field, *extra = args
-    out = subprocess.run([sys.executable, __file__, "--one", what, size, field, *extra], capture_output=True, text=True,
-                         cwd=ROOT)
+    out = subprocess.run(
+        [sys.executable, __file__, "--one", what, size, field, *extra], capture_output=True, text=True, cwd=ROOT
+    )
     if out.returncode:
         raise RuntimeError(out.stderr.strip().splitlines()[-1])
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -304,8 +353,11 @@ def main() -> None:
     rows += [_subprocess(["synth", str(s), f, *extra]) for f in fields for s in a.synth]
     comparison = compare([r for r in rows if not r["naive"]])
     if a.json:
-        print(json.dumps({"machine": f"{os.cpu_count()} CPU cores", "rows": rows, "against_baseline": comparison},
-                         indent=2))
+        print(
+            json.dumps(
+                {"machine": f"{os.cpu_count()} CPU cores", "rows": rows, "against_baseline": comparison}, indent=2
+            )
+        )
         return
     for what, (title, header, cells) in _TABLES.items():
         print(f"{title}\n{header}")
@@ -313,12 +365,17 @@ def main() -> None:
             if r["what"] == what:
                 print(" | ".join(str(c) for c in cells(r)))
         print()
-    print("against the issue's baseline (authors' implementation, 2 cores, VGG-19; fresh field)\n"
-          "what | kind, size | ours | baseline | speed-up | target | met")
+    print(
+        "against the authors' implementation (2 cores, VGG-19; fresh field)\n"
+        "what | kind, size | ours | baseline | speed-up | target | met"
+    )
     for c in comparison:
         loss = f" {c['loss']}" if c["loss"] else ""
-        print(f"{c['what']} | {c['kind']} {c['size']}^2{loss} | {c['ours']} | {c['baseline']} | {c['speed-up']}x | "
-              f"{'-' if c['target'] is None else c['target']} | {'-' if c['met'] is None else ('yes' if c['met'] else 'NO')}")
+        print(
+            f"{c['what']} | {c['kind']} {c['size']}^2{loss} | {c['ours']} | {c['baseline']} | {c['speed-up']}x | "
+            f"{'-' if c['target'] is None else c['target']} | "
+            f"{'-' if c['met'] is None else ('yes' if c['met'] else 'NO')}"
+        )
 
 
 if __name__ == "__main__":

@@ -13,8 +13,9 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from jaxtyping import Float
@@ -23,7 +24,10 @@ FORMAT = "ndae-svbrdf-exr"
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 LAYERS: dict[str, tuple[str, ...]] = {
-    "diffuse": ("R", "G", "B"), "specular": ("R", "G", "B"), "roughness": ("u", "v"), "height": ("Y",),
+    "diffuse": ("R", "G", "B"),
+    "specular": ("R", "G", "B"),
+    "roughness": ("u", "v"),
+    "height": ("Y",),
     "normal": ("X", "Y", "Z"),
 }
 CHANNELS = tuple(f"{layer}.{c}" for layer, cs in LAYERS.items() for c in cs)
@@ -58,7 +62,9 @@ def write_frame(path: str | Path, maps: dict[str, np.ndarray], half: bool = Fals
         tmp.replace(path)  # a reader never sees half a file
     except Exception as e:  # OpenEXR raises a bare RuntimeError for an unwritable folder or a full disk
         tmp.unlink(missing_ok=True)
-        raise ExportError(f"{path}: cannot write the EXR ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+        raise ExportError(
+            f"{path}: cannot write the EXR ({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+        ) from None
     return path
 
 
@@ -140,18 +146,27 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise ExportError(f"{path}: unreadable manifest ({str(e).splitlines()[0]})") from None
     if not isinstance(m, dict) or m.get("format") != FORMAT:
-        raise ExportError(f"{path}: not an ndae svBRDF export manifest (format {m.get('format') if isinstance(m, dict) else None!r})")
+        raise ExportError(
+            f"{path}: not an ndae svBRDF export manifest (format {m.get('format') if isinstance(m, dict) else None!r})"
+        )
     version = m.get("format_version")
     if not isinstance(version, int) or isinstance(version, bool):
         raise ExportError(f"{path}: no valid 'format_version' (found {version!r}); not a manifest ndae wrote")
     if version > FORMAT_VERSION:
-        raise ExportError(f"{path}: format version {version} is newer than this ndae reads ({FORMAT_VERSION}); upgrade ndae")
+        raise ExportError(
+            f"{path}: format version {version} is newer than this ndae reads ({FORMAT_VERSION}); upgrade ndae"
+        )
     frames = m.get("frames")
     if not isinstance(frames, list) or not frames:
         raise ExportError(f"{path}: 'frames' must be a non-empty list")
     for i, fr in enumerate(frames):
-        if not (isinstance(fr, dict) and isinstance(fr.get("file"), str) and fr["file"]
-                and isinstance(fr.get("time"), (int, float)) and not isinstance(fr.get("time"), bool)):
+        if not (
+            isinstance(fr, dict)
+            and isinstance(fr.get("file"), str)
+            and fr["file"]
+            and isinstance(fr.get("time"), (int, float))
+            and not isinstance(fr.get("time"), bool)
+        ):
             raise ExportError(f"{path}: frames[{i}] must have a 'file' name and a 'time' number")
         if not (folder / fr["file"]).is_file():
             raise ExportError(f"{folder / fr['file']}: missing EXR frame listed in {MANIFEST}")
@@ -162,7 +177,9 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     return m
 
 
-def write_png_maps(path_of: Callable[[str], Path], index: int, maps: dict[str, np.ndarray], bits: int = 8) -> list[Path]:
+def write_png_maps(
+    path_of: Callable[[str], Path], index: int, maps: dict[str, np.ndarray], bits: int = 8
+) -> list[Path]:
     """PNG map set of one frame for tools that want those: ``{layer}_NNNN.png`` at ``path_of(name)`` (e.g. an
     output folder's claimed paths). Colours are the
     linear values quantised (no gamma: they are BRDF parameters), the normal is stored as n * 0.5 + 0.5,
@@ -172,8 +189,11 @@ def write_png_maps(path_of: Callable[[str], Path], index: int, maps: dict[str, n
     top = 255 if bits == 8 else 65535
     h = maps["height"]
     layers = {
-        "diffuse": maps["diffuse"], "specular": maps["specular"], "roughness_u": maps["roughness"][..., 0],
-        "roughness_v": maps["roughness"][..., 1], "normal": maps["normal"] * 0.5 + 0.5,
+        "diffuse": maps["diffuse"],
+        "specular": maps["specular"],
+        "roughness_u": maps["roughness"][..., 0],
+        "roughness_v": maps["roughness"][..., 1],
+        "normal": maps["normal"] * 0.5 + 0.5,
         "height": (h - h.min()) / max(float(h.max() - h.min()), 1e-12),
     }
     paths = []

@@ -9,8 +9,11 @@ SHEET_ORDER = ("diffuse", "specular", "roughness u", "roughness v", "normal")
 
 
 def map_sheets(
-    diffuse: Float[np.ndarray, "n s s 3"], specular: Float[np.ndarray, "n s s 3"],
-    roughness: Float[np.ndarray, "n s s 2"], normal: Float[np.ndarray, "n s s 3"], gap: int = 2,
+    diffuse: Float[np.ndarray, "n s s 3"],
+    specular: Float[np.ndarray, "n s s 3"],
+    roughness: Float[np.ndarray, "n s s 2"],
+    normal: Float[np.ndarray, "n s s 3"],
+    gap: int = 2,
 ) -> Float[np.ndarray, "n s w 3"]:
     """Per frame, left to right: diffuse, specular, roughness u, roughness v (grey), normal (xyz * 0.5 + 0.5),
     separated by ``gap`` white columns; values in [0, 1]."""

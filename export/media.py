@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from jaxtyping import Float
@@ -44,15 +44,46 @@ def write_mp4(images: Float[np.ndarray, "n h w 3"], path: str | Path, fps: float
 
     import imageio_ffmpeg
 
-    frames = _even(to_uint8(images).repeat(upscale, axis=1).repeat(upscale, axis=2) if upscale > 1 else to_uint8(images))
+    frames = _even(
+        to_uint8(images).repeat(upscale, axis=1).repeat(upscale, axis=2) if upscale > 1 else to_uint8(images)
+    )
     n, h, w, _ = frames.shape
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
-           "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-", "-an", "-c:v", "libx264", "-pix_fmt", "yuv420p",
-           "-crf", "17", "-preset", "medium", str(path)]
-    proc = subprocess.run(cmd, input=np.ascontiguousarray(frames).tobytes(), stdout=subprocess.DEVNULL,
-                          stderr=subprocess.PIPE, start_new_session=True, check=False)
+    cmd = [
+        imageio_ffmpeg.get_ffmpeg_exe(),
+        "-y",
+        "-loglevel",
+        "error",
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "rgb24",
+        "-s",
+        f"{w}x{h}",
+        "-r",
+        f"{fps:g}",
+        "-i",
+        "-",
+        "-an",
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-crf",
+        "17",
+        "-preset",
+        "medium",
+        str(path),
+    ]
+    proc = subprocess.run(
+        cmd,
+        input=np.ascontiguousarray(frames).tobytes(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        check=False,
+    )
     if proc.returncode != 0:
         detail = proc.stderr.decode(errors="replace").strip().splitlines()
         raise OSError(f"{path}: ffmpeg could not write the video ({detail[-1] if detail else proc.returncode})")

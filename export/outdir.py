@@ -16,8 +16,8 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path, PurePosixPath
-from typing import Iterable
 
 FORMAT = "ndae-output"
 FORMAT_VERSION = 1
@@ -82,8 +82,15 @@ class OutputFolder:
         self.written: set[str] = set()
 
     @classmethod
-    def open(cls, root: str | Path, command: str, *, overwrite: bool = False, option: str = "--out",
-             group: Iterable[str] | None = None) -> "OutputFolder":
+    def open(
+        cls,
+        root: str | Path,
+        command: str,
+        *,
+        overwrite: bool = False,
+        option: str = "--out",
+        group: Iterable[str] | None = None,
+    ) -> OutputFolder:
         """Check ``root`` before any work is done. ``group``: the file names of a file group in ``root`` (its marker
         is named after the first one); None: ``root`` is the command's own folder."""
         root = Path(root)
@@ -99,9 +106,11 @@ class OutputFolder:
                 others = [n for n in names if (root / n).exists()]
             if others:
                 what = "is not empty" if names is None else f"already holds {others[0]}"
-                raise OutputError(f"{option} {root}: {what} and was not written by ndae (e.g. '{others[0]}'); choose a "
-                                  f"new or empty folder, or pass --overwrite to write ndae's files into it (nothing "
-                                  f"else there is touched)")
+                raise OutputError(
+                    f"{option} {root}: {what} and was not written by ndae (e.g. '{others[0]}'); choose a "
+                    f"new or empty folder, or pass --overwrite to write ndae's files into it (nothing "
+                    f"else there is touched)"
+                )
         existing = root
         while not existing.exists():  # the folder is made on the first write: a failed command leaves nothing
             existing = existing.parent
@@ -116,7 +125,9 @@ class OutputFolder:
         rel = PurePosixPath(rel).as_posix()
         p = self.root / rel
         if p.exists() and rel not in self.previous and rel not in self.written and not self.overwrite:
-            raise OutputError(f"{p}: exists and was not written by ndae; not overwritten (move it, or pass --overwrite)")
+            raise OutputError(
+                f"{p}: exists and was not written by ndae; not overwritten (move it, or pass --overwrite)"
+            )
         if p.is_dir():
             raise OutputError(f"{p}: is a folder where ndae writes a file")
         try:
@@ -151,13 +162,18 @@ class OutputFolder:
             return
         from ode import __version__
 
-        body = {"format": FORMAT, "format_version": FORMAT_VERSION, "command": self.command,
-                "ndae_version": __version__, "written": sorted(listed)}
+        body = {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "command": self.command,
+            "ndae_version": __version__,
+            "written": sorted(listed),
+        }
         tmp = self.root / f".{self.marker}.{os.getpid()}.tmp"
         tmp.write_text(json.dumps(body, indent=2) + "\n")
         os.replace(tmp, self.root / self.marker)
 
-    def __enter__(self) -> "OutputFolder":
+    def __enter__(self) -> OutputFolder:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -175,11 +191,14 @@ def check_output_file(path: str | Path, fmt: str, *, overwrite: bool = False, op
         except (OSError, UnicodeDecodeError, ValueError, AttributeError):
             ours = False
         if not ours:
-            raise OutputError(f"{option} {path}: exists and was not written by ndae; choose another name or pass "
-                              f"--overwrite")
+            raise OutputError(
+                f"{option} {path}: exists and was not written by ndae; choose another name or pass --overwrite"
+            )
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise OutputError(f"{option} {path.parent}: cannot create the folder ({e.strerror or e.__class__.__name__})") from None
+        raise OutputError(
+            f"{option} {path.parent}: cannot create the folder ({e.strerror or e.__class__.__name__})"
+        ) from None
     _probe_writable(path.parent)
     return path

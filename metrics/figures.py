@@ -168,19 +168,25 @@ def figures(frames: Frames, exemplar: Frames, seed: int = 0) -> Figures:
         raise ValueError(f"figures need at least 2 frames each, got {len(frames)} and {len(exemplar)}")
     scores = _looks_like_picks(frames, exemplar, seed)  # frame 0 pairs with exemplar frame 0: the first-frame test
     p0, g0 = scores[0]
-    return Figures(time_order(frames, exemplar), _structure_fraction(scores), p0, g0,
-                   change(frames, exemplar), colour_path(frames, exemplar))
+    return Figures(
+        time_order(frames, exemplar),
+        _structure_fraction(scores),
+        p0,
+        g0,
+        change(frames, exemplar),
+        colour_path(frames, exemplar),
+    )
 
 
 DESCRIPTIONS = {
     "time_order": "fraction of frames whose colour statistics are closer to the same-time exemplar frame than to "
-                  "the mirrored-time one (goal >= 0.9)",
+    "the mirrored-time one (goal >= 0.9)",
     "structure": f"fraction of frames with patch score <= {PATCH_PASS} and gradient-energy ratio in "
-                 f"[{STRUCTURE_GRADIENT[0]}, {STRUCTURE_GRADIENT[1]}] (goal >= 0.8)",
+    f"[{STRUCTURE_GRADIENT[0]}, {STRUCTURE_GRADIENT[1]}] (goal >= 0.8)",
     "first_patch": f"patch score of frame 0: 0 = like the exemplar, 1 = like its shuffled pixels "
-                   f"(goal <= {PATCH_PASS})",
+    f"(goal <= {PATCH_PASS})",
     "first_gradient_ratio": f"gradient energy of frame 0 over the exemplar's (goal {FIRST_FRAME_GRADIENT[0]}-"
-                            f"{FIRST_FRAME_GRADIENT[1]}; noise shows as > {FIRST_FRAME_GRADIENT[1]})",
+    f"{FIRST_FRAME_GRADIENT[1]}; noise shows as > {FIRST_FRAME_GRADIENT[1]})",
     "change": "statistics change first -> last frame over the exemplar's (goal 0.5-2)",
     "colour_path": "mean-colour distance to the exemplar over that of frame 0 repeated (goal <= 0.5)",
 }

@@ -20,8 +20,9 @@ from jaxtyping import Float
 from ode.losses import gram_loss, sliced_wasserstein
 
 
-def realism(features, frames: Float[np.ndarray, "n h w 3"], targets: Float[np.ndarray, "n hh ww 3"],
-            seed: int = 0) -> dict[str, float | list[float]]:
+def realism(
+    features, frames: Float[np.ndarray, "n h w 3"], targets: Float[np.ndarray, "n hh ww 3"], seed: int = 0
+) -> dict[str, float | list[float]]:
     """Mean (and per-frame) Gram and SWD between frames[i] and targets[i]."""
     if len(frames) != len(targets):
         raise ValueError(f"{len(frames)} frames but {len(targets)} target frames")

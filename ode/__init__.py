@@ -1,4 +1,5 @@
-"""The learned part of ndae: exemplars, the UNet vector field, the ODE solve, features and losses, training, sampling."""
+"""The learned part of ndae: exemplars, the UNet vector field, the ODE solve, features and losses, training,
+sampling."""
 
 from importlib import metadata as _metadata
 

@@ -64,7 +64,7 @@ class RunLock:
         self.path = Path(run) / self.NAME
         self.fd: int | None = None
 
-    def __enter__(self) -> "RunLock":
+    def __enter__(self) -> RunLock:
         import fcntl
         import socket
         import sys
@@ -77,8 +77,9 @@ class RunLock:
             except OSError:
                 holder = _read_holder(fd)
                 os.close(fd)
-                raise RunError(f"{self.path.parent}: another trainer is using this run ({holder}); wait for it or "
-                               f"stop it") from None
+                raise RunError(
+                    f"{self.path.parent}: another trainer is using this run ({holder}); wait for it or stop it"
+                ) from None
             try:  # the file we locked may have been removed by a trainer that just finished: lock the new one
                 same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
             except FileNotFoundError:
@@ -203,6 +204,7 @@ def check_kind(run: Path, kind: str) -> dict[str, Any]:
 
 def loads_strict(text: str) -> Any:
     """JSON as the standard defines it: NaN and Infinity (which Python's reader accepts) are refused."""
+
     def refuse(name: str):
         raise ValueError(f"non-finite number {name} (not valid JSON)")
 

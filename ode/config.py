@@ -1,4 +1,4 @@
-"""Run configuration and the two presets (`paper`: METHOD.md's numbers; `quick`: sized for 2 CPU cores).
+"""Run configuration and the two presets (`paper`: the paper's numbers, docs/method.md; `quick`: sized for 2 CPU cores).
 
 A config is plain data; it is written resolved into every run folder (``config.json``) so a run says exactly what
 it trained with.
@@ -114,27 +114,43 @@ class TrainConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: Any) -> "TrainConfig":
+    def from_dict(cls, d: Any) -> TrainConfig:
         """A config read back from JSON, each field checked against its type (:class:`ConfigError` names the
         field); keys that are not fields (a run's metadata) are ignored."""
         return from_plain(cls, d)
 
     def check(self) -> None:
         """One-line ConfigErrors for values out of range, and sizes the network or the crop loss cannot use."""
-        choices = {"kind": ("rgb", "svbrdf"), "distance": ("swd", "gram"), "brdf": ("anisotropic", "isotropic"),
-                   "features": ("auto", "vgg19", "random", "pca"), "fallback_features": ("random", "pca")}
+        choices = {
+            "kind": ("rgb", "svbrdf"),
+            "distance": ("swd", "gram"),
+            "brdf": ("anisotropic", "isotropic"),
+            "features": ("auto", "vgg19", "random", "pca"),
+            "fallback_features": ("random", "pca"),
+        }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         losses = ("global",) if self.kind == "rgb" else ("init", "local")
         if not self.phases or any(p.loss not in losses for p in self.phases):
             raise ConfigError(f"field 'phases' must list at least one phase, each with a loss of {', '.join(losses)}")
-        positive = {"size": self.size, "frames": self.frames, "lr": self.lr, "lr_min": self.lr_min,
-                    "plateau_patience": self.plateau_patience, "eval_every": self.eval_every,
-                    "checkpoint_every": self.checkpoint_every, "rtol": self.rtol, "atol": self.atol,
-                    "max_steps": self.max_steps, "noise_std": self.noise_std, "crops": self.crops,
-                    "unet.channels": self.unet.channels, "unet.heads": self.unet.heads,
-                    "unet.head_dim": self.unet.head_dim}
+        positive = {
+            "size": self.size,
+            "frames": self.frames,
+            "lr": self.lr,
+            "lr_min": self.lr_min,
+            "plateau_patience": self.plateau_patience,
+            "eval_every": self.eval_every,
+            "checkpoint_every": self.checkpoint_every,
+            "rtol": self.rtol,
+            "atol": self.atol,
+            "max_steps": self.max_steps,
+            "noise_std": self.noise_std,
+            "crops": self.crops,
+            "unet.channels": self.unet.channels,
+            "unet.heads": self.unet.heads,
+            "unet.head_dim": self.unet.head_dim,
+        }
         positive.update({f"phases[{i}].iters": p.iters for i, p in enumerate(self.phases)})
         positive.update({f"phases[{i}].refresh": p.refresh for i, p in enumerate(self.phases)})
         positive.update({f"unet.widths[{i}]": w for i, w in enumerate(self.unet.widths)})
@@ -148,19 +164,22 @@ class TrainConfig:
                 raise ConfigError(f"field '{name}' must not be negative")
         m = self.unet.multiple
         if not self.t_warmup < self.t_start < self.t_end:
-            raise ConfigError(f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}")
+            raise ConfigError(
+                f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}"
+            )
         if self.kind == "svbrdf":
             from .projection import map_channels
 
             if not 0 < self.crop <= self.size or self.crop % m:
-                raise ConfigError(f"crop size {self.crop} must be a positive multiple of {m} and at most the frame "
-                                 f"size {self.size}")
+                raise ConfigError(
+                    f"crop size {self.crop} must be a positive multiple of {m} and at most the frame size {self.size}"
+                )
             if self.unet.channels < map_channels(self.brdf) + 1:
                 raise ConfigError(f"{self.unet.channels} latent channels cannot hold the {self.brdf} maps and a height")
         elif self.size % m:
             raise ConfigError(f"size {self.size} must be a multiple of {m} for this network")
 
-    def with_iters(self, iters: int) -> "TrainConfig":
+    def with_iters(self, iters: int) -> TrainConfig:
         """Scale every phase so that they add up to ``iters`` (at least one iteration each)."""
         total = self.iters
         phases, left = [], iters
@@ -170,14 +189,16 @@ class TrainConfig:
             left -= n
         return dataclasses.replace(self, phases=tuple(phases))
 
-    def extended_to(self, iters: int) -> "TrainConfig":
+    def extended_to(self, iters: int) -> TrainConfig:
         """The same schedule with the last phase lengthened so the total is ``iters`` (resuming for longer keeps
         every iteration already done the same)."""
         extra = iters - self.iters
         if extra <= 0:
             return self
         last = self.phases[-1]
-        return dataclasses.replace(self, phases=self.phases[:-1] + (dataclasses.replace(last, iters=last.iters + extra),))
+        return dataclasses.replace(
+            self, phases=self.phases[:-1] + (dataclasses.replace(last, iters=last.iters + extra),)
+        )
 
 
 def preset(kind: str, name: str) -> TrainConfig:
@@ -187,10 +208,18 @@ def preset(kind: str, name: str) -> TrainConfig:
 
 
 _RGB_PAPER = TrainConfig(
-    kind="rgb", preset="paper", size=128, frames=100, t_warmup=-1.0, t_start=0.0, t_end=5.0,
+    kind="rgb",
+    preset="paper",
+    size=128,
+    frames=100,
+    t_warmup=-1.0,
+    t_start=0.0,
+    t_end=5.0,
     unet=UNetConfig(channels=12, widths=(32, 64, 128), attention=True),
     phases=(PhaseConfig("global", 50_000, 6),),
-    eval_every=500, checkpoint_every=1000, plateau_patience=2500,
+    eval_every=500,
+    checkpoint_every=1000,
+    plateau_patience=2500,
 )
 
 # quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The warm-up is trained alone first
@@ -199,31 +228,61 @@ _RGB_PAPER = TrainConfig(
 # denoise instead of spending its first hundred iterations on the range penalty, and the field stays soft (about 9
 # solver steps per Alg. 1 segment). Measured on 2 cores: about 10 minutes in all.
 _RGB_QUICK = dataclasses.replace(
-    _RGB_PAPER, preset="quick", size=32,
+    _RGB_PAPER,
+    preset="quick",
+    size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
     phases=(PhaseConfig("global", 200, 1, lr=3e-3), PhaseConfig("global", 1600, 6, lr=1e-3)),
-    lr=3e-3, lr_min=2.5e-4, eval_every=100, checkpoint_every=50, plateau_patience=200, features="auto",
-    noise_std=0.5, fallback_features="pca",
+    lr=3e-3,
+    lr_min=2.5e-4,
+    eval_every=100,
+    checkpoint_every=50,
+    plateau_patience=200,
+    features="auto",
+    noise_std=0.5,
+    fallback_features="pca",
 )
 
-# svBRDF (METHOD.md): 256^2 flash-lit frames, ODE at 128^2 crops, 20k init iterations (R = 2) then 40k local-crop
+# svBRDF (docs/method.md): 256^2 flash-lit frames, ODE at 128^2 crops, 20k init iterations (R = 2) then 40k local-crop
 # iterations (R = 6) with a fresh optimiser state; 2 levels 64/128, no attention; 9 map + 9 free channels.
 _SVBRDF_PAPER = TrainConfig(
-    kind="svbrdf", preset="paper", size=256, frames=100, t_warmup=-2.0, t_start=0.0, t_end=10.0,
+    kind="svbrdf",
+    preset="paper",
+    size=256,
+    frames=100,
+    t_warmup=-2.0,
+    t_start=0.0,
+    t_end=10.0,
     unet=UNetConfig(channels=18, widths=(64, 128), attention=False),
     phases=(PhaseConfig("init", 20_000, 2), PhaseConfig("local", 40_000, 6, fresh_optimizer=True, lr=5e-4)),
-    crop=128, crops=36, eval_every=500, checkpoint_every=1000, plateau_patience=2500,
+    crop=128,
+    crops=36,
+    eval_every=500,
+    checkpoint_every=1000,
+    plateau_patience=2500,
 )
 
 # quick: sized for 2 CPU cores: 64^2 frames, 32^2 crops, 4 crops or shuffles, widths 16/32. Noise of std 0.5 at t_I
 # (the maps start mostly in range, as for RGB) keeps the field soft: on copper 10 solver steps per local-phase
 # iteration and 50 per trajectory t_I..t_E, 1,800 iterations in about 9 minutes (README, "Quality figures").
 _SVBRDF_QUICK = dataclasses.replace(
-    _SVBRDF_PAPER, preset="quick", size=64, crop=32, crops=4,
+    _SVBRDF_PAPER,
+    preset="quick",
+    size=64,
+    crop=32,
+    crops=4,
     unet=UNetConfig(channels=18, widths=(16, 32), attention=False),
-    phases=(PhaseConfig("init", 240, 1, lr=2e-3), PhaseConfig("init", 160, 2, lr=5e-4),
-            PhaseConfig("local", 1400, 6, fresh_optimizer=True, lr=5e-4)),
-    lr=2e-3, lr_min=1e-4, eval_every=50, checkpoint_every=25, plateau_patience=200, noise_std=0.5,
+    phases=(
+        PhaseConfig("init", 240, 1, lr=2e-3),
+        PhaseConfig("init", 160, 2, lr=5e-4),
+        PhaseConfig("local", 1400, 6, fresh_optimizer=True, lr=5e-4),
+    ),
+    lr=2e-3,
+    lr_min=1e-4,
+    eval_every=50,
+    checkpoint_every=25,
+    plateau_patience=200,
+    noise_std=0.5,
 )
 
 
@@ -239,6 +298,8 @@ def with_brdf(cfg: TrainConfig, brdf: str) -> TrainConfig:
 
 
 _PRESETS = {
-    ("rgb", "paper"): _RGB_PAPER, ("rgb", "quick"): _RGB_QUICK,
-    ("svbrdf", "paper"): _SVBRDF_PAPER, ("svbrdf", "quick"): _SVBRDF_QUICK,
+    ("rgb", "paper"): _RGB_PAPER,
+    ("rgb", "quick"): _RGB_QUICK,
+    ("svbrdf", "paper"): _SVBRDF_PAPER,
+    ("svbrdf", "quick"): _SVBRDF_QUICK,
 }

@@ -39,7 +39,7 @@ class Exemplar:
     def index_at(self, t: float | np.ndarray) -> np.ndarray:
         """The frame that supervises time t: the last frame whose time is <= t (clamped).
 
-        For evenly spaced frames this is METHOD.md's clamp(floor(t / dt), 0, N - 1)."""
+        For evenly spaced frames this is clamp(floor(t / dt), 0, N - 1)."""
         idx = np.searchsorted(self.times, np.asarray(t) + 1e-9, side="right") - 1
         return np.clip(idx, 0, len(self.times) - 1)
 
@@ -118,7 +118,9 @@ def _read_image(path: Path) -> np.ndarray:
 def _read_animation(path: Path) -> list[np.ndarray]:
     try:
         with Image.open(path) as img:
-            frames = [_to_float_rgb(frame.copy(), f"{path} frame {i}") for i, frame in enumerate(ImageSequence.Iterator(img))]
+            frames = [
+                _to_float_rgb(frame.copy(), f"{path} frame {i}") for i, frame in enumerate(ImageSequence.Iterator(img))
+            ]
     except (UnidentifiedImageError, OSError) as e:
         raise ExemplarError(f"{path}: not a readable image or animation ({e.__class__.__name__})") from None
     return frames
@@ -135,7 +137,11 @@ def _read_video(path: Path) -> list[np.ndarray]:
 
 def _read_timestamps(path: Path, n: int) -> np.ndarray:
     try:
-        values = [float(line.split()[0]) for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
+        values = [
+            float(line.split()[0])
+            for line in path.read_text().splitlines()
+            if line.strip() and not line.startswith("#")
+        ]
     except (ValueError, OSError) as e:
         raise ExemplarError(f"{path}: timestamps must be one number per line ({e})") from None
     ts = np.asarray(values, dtype=np.float64)
@@ -157,8 +163,11 @@ def read_frames(path: str | os.PathLike) -> tuple[list[np.ndarray], np.ndarray |
     if path.is_dir():
         files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
         ignored = sorted(
-            p.name for p in path.iterdir()
-            if p.is_file() and p.suffix.lower() not in IMAGE_SUFFIXES and p.name not in TIMESTAMP_FILES
+            p.name
+            for p in path.iterdir()
+            if p.is_file()
+            and p.suffix.lower() not in IMAGE_SUFFIXES
+            and p.name not in TIMESTAMP_FILES
             and not p.name.startswith(".")
         )
         if ignored and not files:
@@ -188,7 +197,10 @@ def square_resize(frame: Float[np.ndarray, "h w 3"], size: int) -> Float[np.ndar
     crop = frame[y0 : y0 + s, x0 : x0 + s]
     if s == size:
         return crop.astype(np.float32)
-    chans = [np.asarray(Image.fromarray(crop[..., c].astype(np.float32), mode="F").resize((size, size), Image.LANCZOS)) for c in range(3)]
+    chans = [
+        np.asarray(Image.fromarray(crop[..., c].astype(np.float32), mode="F").resize((size, size), Image.LANCZOS))
+        for c in range(3)
+    ]
     return np.clip(np.stack(chans, axis=-1), 0.0, 1.0).astype(np.float32)
 
 
@@ -206,13 +218,25 @@ def load_exemplar(path: str | os.PathLike, size: int, n_frames: int, t_start: fl
     shape0 = frames[0].shape
     for f, name in zip(frames, names):
         if f.shape != shape0:
-            raise ExemplarError(f"{name}: frame size {f.shape[1]}x{f.shape[0]} differs from the first frame's {shape0[1]}x{shape0[0]}")
+            raise ExemplarError(
+                f"{name}: frame size {f.shape[1]}x{f.shape[0]} differs from the first frame's {shape0[1]}x{shape0[0]}"
+            )
     if min(shape0[:2]) < size:
-        print(f"ndae: warning: {path}: frames of {shape0[1]}x{shape0[0]} are smaller than the size {size}; they are "
-              f"upscaled, so the texture comes out blurred", file=sys.stderr)
+        print(
+            f"ndae: warning: {path}: frames of {shape0[1]}x{shape0[0]} are smaller than the size {size}; they are "
+            f"upscaled, so the texture comes out blurred",
+            file=sys.stderr,
+        )
     raw_t = stamps if stamps is not None else np.arange(len(frames), dtype=np.float64)
     keep = resample_indices(len(frames), n_frames)
     raw_t = raw_t[keep]
     times = t_start + (raw_t - raw_t[0]) / (raw_t[-1] - raw_t[0]) * (t_end - t_start)
+    times = times.astype(np.float32)
+    if np.any(np.diff(times) <= 0):  # distinct raw times that float32 cannot tell apart on [t_start, t_end]
+        i = int(np.argmin(np.diff(times) > 0))
+        raise ExemplarError(
+            f"{path}: frames {keep[i]} and {keep[i + 1]} fall on the same time once the timestamps are "
+            f"mapped onto [{t_start}, {t_end}] (they are too close for their span)"
+        )
     out = np.stack([square_resize(frames[i], size) for i in keep])
-    return Exemplar(frames=out, times=times.astype(np.float32), source=str(path))
+    return Exemplar(frames=out, times=times, source=str(path))

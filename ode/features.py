@@ -3,7 +3,7 @@
 ``load_features()`` returns a :class:`FeatureNet` and says which one it is in ``.info`` (recorded in every run config
 and metrics file, so numbers are never mislabelled).
 
-VGG-19 (METHOD.md): ImageNet mean/std input normalisation, reflect padding, average pooling instead of max pooling;
+VGG-19 (docs/method.md): ImageNet mean/std input normalisation, reflect padding, average pooling instead of max pooling;
 the features are the input image plus the last ReLU of each of the 5 blocks. Weights come from torchvision's
 ``vgg19-dcbb9e9d.pth``, read without torch (``torch_weights``), checked against the SHA-256 prefix in its name and
 cached as ``.npz``.
@@ -46,7 +46,9 @@ class WeightsError(RuntimeError):
     """A weights file that is corrupt, of the wrong format or fails its hash check."""
 
 
-def _conv_reflect(x: Float[Array, "h w c"], w: Float[Array, "k k ci co"], b: Float[Array, " co"]) -> Float[Array, "h w co"]:
+def _conv_reflect(
+    x: Float[Array, "h w c"], w: Float[Array, "k k ci co"], b: Float[Array, " co"]
+) -> Float[Array, "h w co"]:
     p = w.shape[0] // 2
     x = jnp.pad(x, ((p, p), (p, p), (0, 0)), mode="reflect")
     return conv_valid(x, w) + b
@@ -87,7 +89,7 @@ class FeatureNet(eqx.Module):
     def _pyramid(self, image):
         feats = [image]
         x = image - 0.5
-        (w, b), = self.weights
+        ((w, b),) = self.weights
         min_size = self.info["min_size"]
         while min(x.shape[:2]) >= min_size:
             feats.append(jax.nn.relu(_conv_reflect(x, w, b)))
@@ -95,7 +97,9 @@ class FeatureNet(eqx.Module):
         return feats
 
 
-def random_multiscale(seed: int = 0, filters: int = 64, kernel: int = 5, min_size: int = 8, gain: float = 10.0) -> FeatureNet:
+def random_multiscale(
+    seed: int = 0, filters: int = 64, kernel: int = 5, min_size: int = 8, gain: float = 10.0
+) -> FeatureNet:
     """The documented offline fallback: zero-mean random 5x5 filters of norm ``gain`` on an image pyramid (seeded).
 
     The gain puts the feature layers on the scale of the image layer (RMS about 0.5 on natural textures instead of
@@ -105,13 +109,27 @@ def random_multiscale(seed: int = 0, filters: int = 64, kernel: int = 5, min_siz
     w -= w.mean(axis=(0, 1, 2), keepdims=True)
     w *= gain / np.sqrt((w**2).sum(axis=(0, 1, 2), keepdims=True))
     b = np.zeros((filters,), np.float32)
-    info = {"features": FALLBACK_NAME, "seed": seed, "filters": filters, "kernel": kernel, "min_size": min_size,
-            "gain": gain, "pretrained": False}
+    info = {
+        "features": FALLBACK_NAME,
+        "seed": seed,
+        "filters": filters,
+        "kernel": kernel,
+        "min_size": min_size,
+        "gain": gain,
+        "pretrained": False,
+    }
     return FeatureNet("pyramid", ((jnp.asarray(w), jnp.asarray(b)),), info)
 
 
-def exemplar_pca(frames: Float[np.ndarray, "n s s 3"], components: int = 32, kernel: int = 5, min_size: int = 8,
-                 gain: float = 0.5, patches: int = 20000, seed: int = 0) -> FeatureNet:
+def exemplar_pca(
+    frames: Float[np.ndarray, "n s s 3"],
+    components: int = 32,
+    kernel: int = 5,
+    min_size: int = 8,
+    gain: float = 0.5,
+    patches: int = 20000,
+    seed: int = 0,
+) -> FeatureNet:
     """An offline fallback built from the exemplar's own 5x5 patches (``exemplar-pca-v1``): the principal components
     of its patches over every frame and pyramid level, whitened (each component's response has std ``gain`` on the
     exemplar, with a floor of 1e-3 of the largest variance), both signs through the ReLU (2 x ``components``
@@ -139,8 +157,16 @@ def exemplar_pca(frames: Float[np.ndarray, "n s s 3"], components: int = 32, ker
     w = vecs * (gain / np.sqrt(np.maximum(var, 1e-3 * var[0])))  # (k*k*3, components)
     w = np.concatenate([w, -w], axis=1).reshape(kernel, kernel, 3, -1)  # patch layout (ky, kx, c)
     b = -np.tensordot(mean.reshape(kernel, kernel, 3), w, axes=3)
-    info = {"features": "exemplar-pca-v1", "components": components, "kernel": kernel, "min_size": min_size,
-            "gain": gain, "patches": len(p), "seed": seed, "pretrained": False}
+    info = {
+        "features": "exemplar-pca-v1",
+        "components": components,
+        "kernel": kernel,
+        "min_size": min_size,
+        "gain": gain,
+        "patches": len(p),
+        "seed": seed,
+        "pretrained": False,
+    }
     return FeatureNet("pyramid", ((jnp.asarray(w, jnp.float32), jnp.asarray(b, jnp.float32)),), info)
 
 
@@ -169,8 +195,12 @@ def vgg19_random(seed: int = 0, width_divisor: int = 1) -> FeatureNet:
         w = rng.normal(0, (2 / (9 * cin)) ** 0.5, (3, 3, cin, c)).astype(np.float32)
         weights.append((jnp.asarray(w), jnp.asarray(rng.normal(0, 0.1, c).astype(np.float32))))
         cin = c
-    info = {"features": "vgg19-shape (random weights, timing only)", "seed": seed, "width_divisor": width_divisor,
-            "pretrained": False}
+    info = {
+        "features": "vgg19-shape (random weights, timing only)",
+        "seed": seed,
+        "width_divisor": width_divisor,
+        "pretrained": False,
+    }
     return FeatureNet("vgg19", tuple(weights), info)
 
 
@@ -246,8 +276,13 @@ def load_vgg19(path: Path) -> FeatureNet:
 FALLBACKS = ("random", "pca")
 
 
-def load_features(prefer: str = "auto", seed: int = 0, quiet: bool = False, fallback: str = "random",
-                  exemplar: Float[np.ndarray, "n s s 3"] | None = None) -> FeatureNet:
+def load_features(
+    prefer: str = "auto",
+    seed: int = 0,
+    quiet: bool = False,
+    fallback: str = "random",
+    exemplar: Float[np.ndarray, "n s s 3"] | None = None,
+) -> FeatureNet:
     """``auto``: VGG-19 if its file is found or can be downloaded, else the ``fallback`` (with a loud warning):
     ``random`` (:func:`random_multiscale`) or ``pca`` (:func:`exemplar_pca` of ``exemplar``'s frames).
     ``vgg19``: VGG-19 or an error. ``random`` / ``pca``: that fallback."""
@@ -272,9 +307,11 @@ def load_features(prefer: str = "auto", seed: int = 0, quiet: bool = False, fall
     net = _fallback(fallback, seed, exemplar)
     if not quiet:
         what = {"random": "seeded random multi-scale", "pca": "exemplar-PCA multi-scale"}[fallback]
-        msg = (f"WARNING: pretrained VGG-19 ({VGG19_FILE}) unavailable; using the {what} fallback features "
-               f"'{net.info['features']}'. Results and metrics are labelled accordingly. "
-               f"Put the file in {cache_dir()} or set NDAE_VGG19 to use VGG-19.")
+        msg = (
+            f"WARNING: pretrained VGG-19 ({VGG19_FILE}) unavailable; using the {what} fallback features "
+            f"'{net.info['features']}'. Results and metrics are labelled accordingly. "
+            f"Put the file in {cache_dir()} or set NDAE_VGG19 to use VGG-19."
+        )
         print("\n" + "!" * 78 + "\n" + msg + "\n" + "!" * 78, file=sys.stderr)
     return net
 

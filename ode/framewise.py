@@ -23,12 +23,22 @@ from .features import load_features
 from .projection import RGBVariant
 
 
-def framewise(exemplar_path: str | Path, out, size: int = 32, frames: int | None = None,
-              iters: int = 200, lr: float = 0.02, features: str = "auto", distance: str = "swd", seed: int = 0,
-              progress: bool = True) -> dict:
+def framewise(
+    exemplar_path: str | Path,
+    out,
+    size: int = 32,
+    frames: int | None = None,
+    iters: int = 200,
+    lr: float = 0.02,
+    features: str = "auto",
+    distance: str = "swd",
+    seed: int = 0,
+    progress: bool = True,
+) -> dict:
     """The frame-wise baseline into the output folder ``out`` (an :class:`export.outdir.OutputFolder`)."""
-    from export.media import write_png_sequence
     from tqdm import tqdm
+
+    from export.media import write_png_sequence
 
     if (out.root / CONFIG).exists():
         raise RunError(f"{out.root}: already holds a run; choose another --out")
@@ -61,24 +71,38 @@ def framewise(exemplar_path: str | Path, out, size: int = 32, frames: int | None
         losses.append(float(value))
     seconds = time.perf_counter() - tic
     write_png_sequence(np.stack(result), out.sequence("frames", len(result)))
-    info = {"kind": "framewise", "exemplar": str(Path(exemplar_path).resolve()), "size": size, "frames": len(result),
-            "iters_per_frame": iters, "lr": lr, "distance": distance, "seed": seed, "feature_net": feats.info,
-            "exemplar_times": ex.times.tolist(), "final_losses": losses, "seconds": round(seconds, 2),
-            "ndae_version": __version__}
+    info = {
+        "kind": "framewise",
+        "exemplar": str(Path(exemplar_path).resolve()),
+        "size": size,
+        "frames": len(result),
+        "iters_per_frame": iters,
+        "lr": lr,
+        "distance": distance,
+        "seed": seed,
+        "feature_net": feats.info,
+        "exemplar_times": ex.times.tolist(),
+        "final_losses": losses,
+        "seconds": round(seconds, 2),
+        "ndae_version": __version__,
+    }
     write_json(out.path(CONFIG), info)
     return info
 
 
 def load_framewise(run_dir: str | Path) -> tuple[dict, np.ndarray]:
     """A baseline run's config and its frames (N, S, S, 3) in [0, 1]."""
-    import json
-
     from PIL import Image
 
+    from .checkpoint import read_config
+
     run = Path(run_dir)
-    info = json.loads((run / CONFIG).read_text())
+    info = read_config(run)
     if info.get("kind") != "framewise":
         raise RunError(f"{run / CONFIG}: not a frame-wise baseline run")
+    n = info.get("frames")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise RunError(f"{run / CONFIG}: 'frames' must be a positive integer, got {n!r}")
     paths = [run / "frames" / f"frame_{i:04d}.png" for i in range(info["frames"])]
     missing = [p for p in paths if not p.exists()]
     if missing:

@@ -121,7 +121,7 @@ class GroupNorm(eqx.Module):
 
 
 def num_groups(channels: int) -> int:
-    """METHOD.md: groups = min(channels / 4, 32)."""
+    """groups = min(channels / 4, 32) (docs/method.md)."""
     return max(1, min(channels // 4, 32))
 
 

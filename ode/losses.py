@@ -1,4 +1,4 @@
-"""Texture distances between feature-map lists (METHOD.md, "Losses") and the out-of-range penalty."""
+"""Texture distances between feature-map lists (docs/method.md, "Losses") and the out-of-range penalty."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ def _flat(f: Float[Array, "h w c"]) -> Float[Array, "n c"]:
     return f.reshape(-1, f.shape[-1])
 
 
-def sliced_wasserstein_layer(x: Float[Array, "h w c"], y: Float[Array, "hh ww c"], key: PRNGKeyArray) -> Float[Array, ""]:
+def sliced_wasserstein_layer(
+    x: Float[Array, "h w c"], y: Float[Array, "hh ww c"], key: PRNGKeyArray
+) -> Float[Array, ""]:
     """SWD of one layer: as many random unit directions as channels, sorted projections, nearest resampling of the
     target's sorted values when pixel counts differ, mean squared difference."""
     fx, fy = _flat(x), _flat(y)

@@ -4,13 +4,13 @@ OS minutes later.
 
 The estimate is a model fitted to peak resident memory measured on CPU (``benchmarks/memory.py`` prints the measured
 peaks next to it): a fixed runtime share, a share per ODE-state pixel proportional to the network's channels
-(activations kept for the backward pass), a share per pixel of the loss images (the feature pyramids), the exemplar's
-frames, and the attention matrices at the lowest level, which grow with the fourth power of the size.
+(activations kept for the backward pass; the UNet's attention is linear in the pixel count, so it is part of this
+share), a share per pixel of the loss images (the feature pyramids) and the exemplar's frames.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 RUNTIME = 1.3e9  # JAX, XLA's compiled code and the Python process
 PER_CHANNEL_PIXEL = 200.0  # training: bytes per ODE-state pixel and network channel
@@ -24,7 +24,15 @@ class MemoryGuardError(ValueError):
 
 
 def available_bytes() -> int | None:
-    """Memory the OS can give this process now (Linux ``MemAvailable``; else free physical pages), None if unknown."""
+    """Memory the computation can have now: on a GPU what JAX's allocator may still use there; on the CPU what the
+    OS can give this process (Linux ``MemAvailable``; else free physical pages); None if unknown."""
+    import jax
+
+    device = jax.devices()[0]
+    if device.platform != "cpu":
+        stats = device.memory_stats() or {}
+        if "bytes_limit" in stats:
+            return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0))
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -40,13 +48,6 @@ def available_bytes() -> int | None:
         return None
 
 
-def _attention(cfg, size: int, backward: bool) -> float:
-    if not cfg.unet.attention:
-        return 0.0
-    tokens = (size / cfg.unet.multiple) ** 2
-    return cfg.unet.heads * tokens * tokens * 4.0 * (3 if backward else 1)
-
-
 def train_bytes(cfg, size: int | None = None) -> float:
     """Estimated peak bytes of training ``cfg`` (at ``size`` instead of ``cfg.size`` if given, the crop scaled
     alike)."""
@@ -55,8 +56,7 @@ def train_bytes(cfg, size: int | None = None) -> float:
     channels = sum(cfg.unet.widths) + cfg.unet.channels
     loss_pixels = size * size if cfg.kind == "rgb" else cfg.crops * ode * ode
     frames = cfg.frames * size * size * 3 * 4 * 2  # the resized stack and its float64 decode
-    return RUNTIME + MARGIN * (ode * ode * channels * PER_CHANNEL_PIXEL + loss_pixels * PER_LOSS_PIXEL + frames
-                               + _attention(cfg, ode, backward=True))
+    return RUNTIME + MARGIN * (ode * ode * channels * PER_CHANNEL_PIXEL + loss_pixels * PER_LOSS_PIXEL + frames)
 
 
 def sample_bytes(cfg, size: int, frames: int) -> float:
@@ -64,16 +64,20 @@ def sample_bytes(cfg, size: int, frames: int) -> float:
     renders held at once (16 float channels a pixel covers the svBRDF maps, normals and a render)."""
     channels = sum(cfg.unet.widths) + cfg.unet.channels
     held = frames * size * size * 16 * 4
-    return RUNTIME + MARGIN * (size * size * channels * PER_CHANNEL_PIXEL * FORWARD_SHARE + held
-                               + _attention(cfg, size, backward=False))
+    return RUNTIME + MARGIN * (size * size * channels * PER_CHANNEL_PIXEL * FORWARD_SHARE + held)
 
 
 def _gib(n: float) -> str:
     return f"{n / 2**30:.1f} GiB"
 
 
-def check_fits(need: float, what: str, largest: Callable[[int], float] | None = None, multiple: int = 1,
-               available: int | None = None) -> None:
+def check_fits(
+    need: float,
+    what: str,
+    largest: Callable[[int], float] | None = None,
+    multiple: int = 1,
+    available: int | None = None,
+) -> None:
     """Refuse ``what`` where ``need`` bytes exceed the available memory; ``largest(s)`` (the need at size s) finds the
     largest size, a multiple of ``multiple``, that fits."""
     have = available_bytes() if available is None else available
@@ -88,4 +92,6 @@ def check_fits(need: float, what: str, largest: Callable[[int], float] | None = 
             mid = (lo + hi) // 2
             lo, hi = (mid, hi) if largest(mid * multiple) <= have else (lo, mid)
         hint = f"; the largest size that fits is {lo * multiple}" if lo else "; use fewer frames"
-    raise MemoryGuardError(f"{what} needs about {_gib(need)} of memory and this machine has {_gib(have)} available{hint}")
+    raise MemoryGuardError(
+        f"{what} needs about {_gib(need)} of memory and this machine has {_gib(have)} available{hint}"
+    )

@@ -54,7 +54,9 @@ class RGBVariant(eqx.Module):
     def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]:
         return z[..., :3] * 0.5 + 0.5
 
-    def loss(self, phase: str, model: Model, z: Float[Array, "h w c"], target: Float[Array, "s s 3"], key) -> Float[Array, ""]:
+    def loss(
+        self, phase: str, model: Model, z: Float[Array, "h w c"], target: Float[Array, "s s 3"], key
+    ) -> Float[Array, ""]:
         if phase != "global":
             raise ValueError(f"RGB variant has no '{phase}' loss")
         return self.image_loss(self.appearance(model, z), self.features(target), key)
@@ -114,8 +116,12 @@ class SVBRDFVariant(eqx.Module):
     def maps(self, z: Float[Array, "... c"]) -> renderer.SvbrdfMaps:
         """The maps clipped to their valid ranges: what is rendered and exported."""
         m = self.raw_maps(z)
-        return renderer.SvbrdfMaps(jnp.clip(m.diffuse, 0.0, 1.0), jnp.clip(m.specular, 0.0, 1.0),
-                                   jnp.clip(m.roughness, renderer.ALPHA_MIN, 1.0), m.height)
+        return renderer.SvbrdfMaps(
+            jnp.clip(m.diffuse, 0.0, 1.0),
+            jnp.clip(m.specular, 0.0, 1.0),
+            jnp.clip(m.roughness, renderer.ALPHA_MIN, 1.0),
+            m.height,
+        )
 
     def render(self, model: Model, z: Float[Array, "s s c"], light=CENTRE_LIGHT) -> Float[Array, "s s 3"]:
         """The latent seen as a whole frame of its own size under a flash at ``light`` (x, y)."""
@@ -136,7 +142,9 @@ class SVBRDFVariant(eqx.Module):
 
         def one(k):
             idx = jax.random.permutation(k, self.full * self.full)[:n]
-            points = renderer.pixel_points(self.full, (idx // self.full).astype(jnp.float32), (idx % self.full).astype(jnp.float32))
+            points = renderer.pixel_points(
+                self.full, (idx // self.full).astype(jnp.float32), (idx % self.full).astype(jnp.float32)
+            )
             pred = renderer.tonemap(renderer.shade(maps, flat, points, light, self.intensity(model)))
             return jnp.mean(jnp.square(pred - target[idx]))
 
@@ -158,7 +166,9 @@ class SVBRDFVariant(eqx.Module):
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
         return jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops)))
 
-    def loss(self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "s s 3"], key) -> Float[Array, ""]:
+    def loss(
+        self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "s s 3"], key
+    ) -> Float[Array, ""]:
         if phase == "init":
             return self._init_loss(model, z, target, key) + self._penalty(z)
         if phase == "local":
@@ -174,7 +184,15 @@ def make_variant(cfg, features: FeatureNet | None):
     if cfg.kind == "rgb":
         return RGBVariant(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight, noise_std=cfg.noise_std)
     if cfg.kind == "svbrdf":
-        return SVBRDFVariant(features, full=cfg.size, crop=cfg.crop, crops=cfg.crops, brdf=cfg.brdf,
-                             distance=cfg.distance, penalty_weight=cfg.penalty_weight, height_weight=cfg.height_weight,
-                             noise_std=cfg.noise_std)
+        return SVBRDFVariant(
+            features,
+            full=cfg.size,
+            crop=cfg.crop,
+            crops=cfg.crops,
+            brdf=cfg.brdf,
+            distance=cfg.distance,
+            penalty_weight=cfg.penalty_weight,
+            height_weight=cfg.height_weight,
+            noise_std=cfg.noise_std,
+        )
     raise ValueError(f"unknown kind '{cfg.kind}' (rgb, svbrdf)")

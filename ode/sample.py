@@ -67,7 +67,9 @@ def sample_latents(
     if size < m or size % m:
         raise ValueError(f"size {size} must be a positive multiple of {m} for this network")
     z0 = loaded.variant.noise(jax.random.PRNGKey(seed), size, cfg.unet.channels)
-    zs, steps, ok = _trajectory(loaded.model, z0, cfg.t_warmup, cfg.t_end, jnp.asarray(times), cfg.rtol, cfg.atol, max_steps)
+    zs, steps, ok = _trajectory(
+        loaded.model, z0, cfg.t_warmup, cfg.t_end, jnp.asarray(times), cfg.rtol, cfg.atol, max_steps
+    )
     check_solve(ok, steps, max_steps, cfg.t_warmup, cfg.t_end)
     return zs, int(steps)
 
@@ -81,8 +83,10 @@ def sample_images(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0
 
 def require_svbrdf(loaded: LoadedRun, what: str) -> None:
     if loaded.config.kind != "svbrdf":
-        raise RunError(f"{loaded.path / 'config.json'}: is a '{loaded.config.kind}' run; {what} needs an svBRDF run "
-                       f"(ndae train --kind svbrdf)")
+        raise RunError(
+            f"{loaded.path / 'config.json'}: is a '{loaded.config.kind}' run; {what} needs an svBRDF run "
+            f"(ndae train --kind svbrdf)"
+        )
 
 
 def sample_maps(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) -> tuple[renderer.SvbrdfMaps, int]:

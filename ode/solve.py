@@ -11,7 +11,7 @@ constant-speed trajectories, which an adaptive solver crosses in few steps.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import diffrax
 import jax.numpy as jnp

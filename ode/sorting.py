@@ -40,8 +40,9 @@ def _sort_last_cpu(x: Float[Array, "... n"]) -> Float[Array, "... n"]:
 
 
 def _fwd(x):
-    sorted_x, order = jax.pure_callback(_host_sort_with_order, (_shape(x), _shape(x, jnp.int32)), x,
-                                        vmap_method="expand_dims")
+    sorted_x, order = jax.pure_callback(
+        _host_sort_with_order, (_shape(x), _shape(x, jnp.int32)), x, vmap_method="expand_dims"
+    )
     return sorted_x, order
 
 

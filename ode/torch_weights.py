@@ -16,9 +16,15 @@ from pathlib import Path
 import numpy as np
 
 _DTYPES = {
-    "FloatStorage": np.float32, "DoubleStorage": np.float64, "HalfStorage": np.float16,
-    "LongStorage": np.int64, "IntStorage": np.int32, "ShortStorage": np.int16,
-    "CharStorage": np.int8, "ByteStorage": np.uint8, "BoolStorage": np.bool_,
+    "FloatStorage": np.float32,
+    "DoubleStorage": np.float64,
+    "HalfStorage": np.float16,
+    "LongStorage": np.int64,
+    "IntStorage": np.int32,
+    "ShortStorage": np.int16,
+    "CharStorage": np.int8,
+    "ByteStorage": np.uint8,
+    "BoolStorage": np.bool_,
 }
 _LEGACY_MAGIC = 0x1950A86A20F9469CFC6C
 
@@ -36,8 +42,14 @@ def _strided_copy(arr: np.ndarray, offset, size, stride, *_args) -> np.ndarray:
     """The tensor ``arr[offset + sum(i * stride)]`` for every index below ``size``, checked to lie inside ``arr``: a
     crafted file must not make numpy read memory outside the storage."""
     ints = lambda v: isinstance(v, int) and not isinstance(v, bool)
-    if not (isinstance(arr, np.ndarray) and ints(offset) and isinstance(size, tuple) and isinstance(stride, tuple)
-            and len(size) == len(stride) and all(map(ints, size + stride))):
+    if not (
+        isinstance(arr, np.ndarray)
+        and ints(offset)
+        and isinstance(size, tuple)
+        and isinstance(stride, tuple)
+        and len(size) == len(stride)
+        and all(map(ints, size + stride))
+    ):
         raise pickle.UnpicklingError("malformed tensor description")
     if offset < 0 or any(n < 0 for n in size) or any(st < 0 for st in stride):
         raise pickle.UnpicklingError("negative tensor offset, size or stride")

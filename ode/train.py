@@ -16,8 +16,9 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -27,8 +28,19 @@ import optax
 
 from . import __version__
 from .checkpoint import (
-    CHECKPOINT, CONFIG, LOG, RunError, RunLock, check_kind, checkpoint_iteration, load_checkpoint, load_config,
-    remove_stale_temporaries, save_checkpoint, truncate_log, write_json,
+    CHECKPOINT,
+    CONFIG,
+    LOG,
+    RunError,
+    RunLock,
+    check_kind,
+    checkpoint_iteration,
+    load_checkpoint,
+    load_config,
+    remove_stale_temporaries,
+    save_checkpoint,
+    truncate_log,
+    write_json,
 )
 from .config import TrainConfig
 from .exemplar import Exemplar, load_exemplar
@@ -43,7 +55,7 @@ class NaNLossError(RuntimeError):
 
 
 def normalize_leaves() -> optax.GradientTransformation:
-    """Each parameter leaf's gradient scaled to unit norm, g / (|g| + 1e-8) (METHOD.md)."""
+    """Each parameter leaf's gradient scaled to unit norm, g / (|g| + 1e-8) (docs/method.md)."""
     return optax.stateless(lambda g, _p=None: jax.tree_util.tree_map(lambda x: x / (jnp.linalg.norm(x) + 1e-8), g))
 
 
@@ -85,8 +97,9 @@ def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig) -> Call
     def step(variant, phase: str, model: Model, opt_state, z0, t0, t1, target, key):
         def loss_fn(m):
             if cfg.kinetic:
-                z1, energy, steps, ok = solve_kinetic(m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol,
-                                                      max_steps=cfg.max_steps)
+                z1, energy, steps, ok = solve_kinetic(
+                    m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol, max_steps=cfg.max_steps
+                )
                 return variant.loss(phase, m, z1, target, key) + cfg.kinetic * energy, (z1, steps, ok)
             z1, steps, ok = solve(m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol, max_steps=cfg.max_steps)
             return variant.loss(phase, m, z1, target, key), (z1, steps, ok)
@@ -105,7 +118,9 @@ def make_eval(cfg: TrainConfig) -> Callable:
 
     @eqx.filter_jit
     def evaluate(variant, phase, model, z0, ts, targets, key):
-        zs, steps, ok = solve(model, z0, cfg.t_warmup, cfg.t_end, ts=ts, rtol=cfg.rtol, atol=cfg.atol, max_steps=4 * cfg.max_steps)
+        zs, steps, ok = solve(
+            model, z0, cfg.t_warmup, cfg.t_end, ts=ts, rtol=cfg.rtol, atol=cfg.atol, max_steps=4 * cfg.max_steps
+        )
         keys = jax.random.split(key, ts.shape[0])
         losses = jax.vmap(lambda z, y, k: variant.loss(phase, model, z, y, k))(zs, targets, keys)
         images = jax.vmap(lambda z: variant.appearance(model, z))(zs)
@@ -164,11 +179,16 @@ def train(
         saved_exemplar = saved.get("exemplar")
         if saved_exemplar is not None:
             if not Path(saved_exemplar).exists():
-                raise RunError(f"{saved_exemplar}: the run's exemplar (path from {run / CONFIG}) no longer exists; "
-                               f"move it back, or edit 'exemplar' in {CONFIG}")
+                raise RunError(
+                    f"{saved_exemplar}: the run's exemplar (path from {run / CONFIG}) no longer exists; "
+                    f"move it back, or edit 'exemplar' in {CONFIG}"
+                )
             if exemplar_path is not None and Path(exemplar_path).resolve() != Path(saved_exemplar):
-                print(f"ndae: --resume trains on the run's own exemplar {saved_exemplar} (from {CONFIG}), not "
-                      f"{exemplar_path}", file=sys.stderr)
+                print(
+                    f"ndae: --resume trains on the run's own exemplar {saved_exemplar} (from {CONFIG}), not "
+                    f"{exemplar_path}",
+                    file=sys.stderr,
+                )
             exemplar_path = saved_exemplar
     elif (run / CONFIG).exists():
         raise RunError(f"{run}: already holds a run; pass --resume to continue it or choose another --out")
@@ -186,7 +206,13 @@ def train(
     with RunLock(run):  # one trainer per run folder
         remove_stale_temporaries(run)
 
-        header: dict[str, Any] = {"iter": 0, "lr": cfg.lr, "plateau_best": math.inf, "plateau_iter": 0, "t0": cfg.t_warmup}
+        header: dict[str, Any] = {
+            "iter": 0,
+            "lr": cfg.lr,
+            "plateau_best": math.inf,
+            "plateau_iter": 0,
+            "t0": cfg.t_warmup,
+        }
         state = like
         if resume and ckpt_path.exists():
             header, state = load_checkpoint(ckpt_path, like)
@@ -194,8 +220,12 @@ def train(
         elif resume:
             truncate_log(run / LOG, 0)
         meta = {
-            **cfg.to_dict(), "exemplar": str(Path(exemplar_path).resolve()), "feature_net": features.info,
-            "ndae_version": __version__, "exemplar_times": exemplar.times.tolist(),
+            **cfg.to_dict(),
+            "exemplar": str(Path(exemplar_path).resolve()),
+            "feature_net": features.info,
+            "ndae_version": __version__,
+            "exemplar_times": exemplar.times.tolist(),
+            "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind},
         }
         write_json(run / CONFIG, meta)
 
@@ -215,11 +245,24 @@ def train(
         bounds = np.cumsum([0] + [p.iters for p in cfg.phases])
 
         def checkpoint(it):
-            h = {"iter": it, "lr": plateau.lr, "plateau_best": plateau.best, "plateau_iter": plateau.best_iter, "t0": t0}
+            h = {
+                "iter": it,
+                "lr": plateau.lr,
+                "plateau_best": plateau.best,
+                "plateau_iter": plateau.best_iter,
+                "t0": t0,
+            }
             save_checkpoint(ckpt_path, h, {"model": model, "opt_state": opt_state, "z": z})
 
         started = time.perf_counter()
-        bar = tqdm(total=total, initial=start, disable=not progress, desc=f"train {cfg.kind}", unit="it", dynamic_ncols=True)
+        bar = tqdm(
+            total=total,
+            initial=start,
+            disable=not progress,
+            desc=f"train {cfg.kind} ({jax.default_backend()})",
+            unit="it",
+            dynamic_ncols=True,
+        )
         losses: list[float] = []
         with open(run / LOG, "a") as log:
             for i in range(start, end):
@@ -253,14 +296,27 @@ def train(
                         f"({ckpt_path.name}, iteration {checkpoint_iteration(ckpt_path)}) is untouched"
                     )
                 seconds = time.perf_counter() - tic
-                rec = {"iter": i, "loss": loss, "steps": int(steps), "lr": plateau.lr, "seconds": round(seconds, 4),
-                       "phase": phase.loss, "t0": round(t0, 4), "t1": round(t1, 4)}
+                rec = {
+                    "iter": i,
+                    "loss": loss,
+                    "steps": int(steps),
+                    "lr": plateau.lr,
+                    "seconds": round(seconds, 4),
+                    "phase": phase.loss,
+                    "t0": round(t0, 4),
+                    "t1": round(t1, 4),
+                }
                 model, opt_state, z, t0 = new_model, new_opt, z1, t1
                 losses.append(loss)
                 if (i + 1) % cfg.eval_every == 0 or i + 1 == total:
                     ev_loss, images, ev_steps, ev_ok = eval_fn(
-                        variant, phase.loss, model, variant.noise(jax.random.PRNGKey(cfg.seed + 7919), ode_size, cfg.unet.channels),
-                        jnp.asarray(eval_times), eval_targets, jax.random.PRNGKey(cfg.seed + 1),
+                        variant,
+                        phase.loss,
+                        model,
+                        variant.noise(jax.random.PRNGKey(cfg.seed + 7919), ode_size, cfg.unet.channels),
+                        jnp.asarray(eval_times),
+                        eval_targets,
+                        jax.random.PRNGKey(cfg.seed + 1),
                     )
                     check_solve(ev_ok, ev_steps, 4 * cfg.max_steps, cfg.t_warmup, cfg.t_end)
                     rec["eval_loss"], rec["eval_steps"] = float(ev_loss), int(ev_steps)
@@ -278,5 +334,10 @@ def train(
                     end = i + 1
                     break
         bar.close()
-        return {"run": str(run), "iters_done": end, "iters_total": total, "final_loss": losses[-1] if losses else None,
-                "features": features.info["features"]}
+        return {
+            "run": str(run),
+            "iters_done": end,
+            "iters_total": total,
+            "final_loss": losses[-1] if losses else None,
+            "features": features.info["features"],
+        }

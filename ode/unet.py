@@ -1,4 +1,4 @@
-"""The ODE vector field f_theta(z, t): a small time-conditioned UNet (METHOD.md, "Network f_theta").
+"""The ODE vector field f_theta(z, t): a small time-conditioned UNet (docs/method.md, "The vector field").
 
 Channels-last throughout; circular padding in every 3x3 convolution; zero-initialised head, so that at
 initialisation dz/dt is exactly 0.

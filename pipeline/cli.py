@@ -15,8 +15,10 @@ from renderer.geometry import NOVEL_LIGHTS
 
 from .commands import intensity, sample_setup, write_sequence
 
-BUNDLED = {"rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
-           "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp"}
+BUNDLED = {
+    "rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
+    "svbrdf": Path(__file__).parent / "data" / "copper_patinating.webp",
+}
 
 # the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF); the
 # quick RGB preset trains in about 10 min on 2 cores
@@ -52,28 +54,43 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="ndae", description="Neural Differential Appearance Equations: learn and "
-                                "synthesise time-varying textures as neural ODEs.")
+    p = _Parser(
+        prog="ndae",
+        description="Neural Differential Appearance Equations: learn and "
+        "synthesise time-varying textures as neural ODEs.",
+    )
     sub = p.add_subparsers(dest="command", required=True)
     writes = _Parser(add_help=False)  # every command that writes an output folder or file
-    writes.add_argument("--overwrite", action="store_true",
-                        help="write into a non-empty folder (or over a file) ndae did not write; only ndae's own file "
-                        "names are replaced, nothing else there is touched")
+    writes.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into a non-empty folder (or over a file) ndae did not write; only ndae's own file "
+        "names are replaced, nothing else there is touched",
+    )
 
     t = sub.add_parser("train", help="learn an appearance ODE from an exemplar time-lapse")
     t.add_argument("exemplar", help="GIF / animated WebP / MP4, or a folder of PNG/JPG/EXR frames")
     t.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     t.add_argument("--out", required=True, help="run folder (config.json, checkpoint.ndae, log.jsonl, previews/)")
     t.add_argument("--preset", choices=["quick", "paper"], default="quick")
-    t.add_argument("--iters", type=_positive, help="total iterations (default: the preset's; with --resume: "
-                   "continue up to this many)")
+    t.add_argument(
+        "--iters",
+        type=_positive,
+        help="total iterations (default: the preset's; with --resume: continue up to this many)",
+    )
     t.add_argument("--size", type=_positive, help="training resolution (default: the preset's)")
     t.add_argument("--seed", type=_seed, default=0)
-    t.add_argument("--features", choices=["auto", "vgg19", "random", "pca"],
-                   help="feature network (default: the preset's; pca: built from the exemplar's patches)")
+    t.add_argument(
+        "--features",
+        choices=["auto", "vgg19", "random", "pca"],
+        help="feature network (default: the preset's; pca: built from the exemplar's patches)",
+    )
     t.add_argument("--brdf", choices=["anisotropic", "isotropic"], help="svBRDF model (default: anisotropic)")
-    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint, "
-                   "with its saved config")
+    t.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint, with its saved config",
+    )
 
     s = sub.add_parser("sample", parents=[writes], help="synthesise a new instance from a trained run")
     s.add_argument("run")
@@ -84,37 +101,62 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--warmup", action="store_true", help="also write the warm-up frames from t_I")
     s.add_argument("--fps", type=_fps, default=20.0)
 
-    r = sub.add_parser("relight", parents=[writes], help="render a trained svBRDF run's maps under novel flash positions")
+    r = sub.add_parser(
+        "relight", parents=[writes], help="render a trained svBRDF run's maps under novel flash positions"
+    )
     r.add_argument("run")
     r.add_argument("--out", required=True, help="one folder of numbered PNGs (and an MP4) per light")
-    r.add_argument("--light", nargs="+", default=list(NOVEL_LIGHTS), metavar="L",
-                   help="top, left, bottom-right, centre or X,Y in the z = 1 plane (default: top left bottom-right)")
+    r.add_argument(
+        "--light",
+        nargs="+",
+        default=list(NOVEL_LIGHTS),
+        metavar="L",
+        help="top, left, bottom-right, centre or X,Y in the z = 1 plane (default: top left bottom-right)",
+    )
     r.add_argument("--rotating", action="store_true", help="also a video under a light circling the camera")
-    r.add_argument("--renderer", choices=["jax", "mitsuba"], default="jax",
-                   help="jax: the in-house renderer; mitsuba: the ndae BSDF plugin from exported EXR maps")
-    r.add_argument("--variant", choices=["scalar_rgb", "llvm_ad_rgb"],
-                   help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)")
+    r.add_argument(
+        "--renderer",
+        choices=["jax", "mitsuba"],
+        default="jax",
+        help="jax: the in-house renderer; mitsuba: the ndae BSDF plugin from exported EXR maps",
+    )
+    r.add_argument(
+        "--variant",
+        choices=["scalar_rgb", "llvm_ad_rgb"],
+        help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)",
+    )
     r.add_argument("--spp", type=_positive, default=16, help="Mitsuba samples per pixel")
     r.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
     r.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    r.add_argument("--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
+    r.add_argument(
+        "--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps"
+    )
     r.add_argument("--fps", type=_fps, default=20.0)
 
-    e = sub.add_parser("export", parents=[writes], help="write a trained svBRDF run's maps as an EXR sequence + manifest")
+    e = sub.add_parser(
+        "export", parents=[writes], help="write a trained svBRDF run's maps as an EXR sequence + manifest"
+    )
     e.add_argument("run")
     e.add_argument("--out", required=True, help="folder: frame_NNNN.exr, manifest.json (and png/ with --png)")
     e.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
     e.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    e.add_argument("--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps")
+    e.add_argument(
+        "--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps"
+    )
     e.add_argument("--half", action="store_true", help="half-float channels instead of float32")
     e.add_argument("--png", type=int, choices=[8, 16], help="also write 8- or 16-bit PNG map sets per frame")
 
-    g = sub.add_parser("render", parents=[writes], help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene")
+    g = sub.add_parser(
+        "render", parents=[writes], help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene"
+    )
     g.add_argument("source", metavar="RUN_OR_EXPORT", help="an svBRDF run folder or an `ndae export` folder")
     g.add_argument("--scene", choices=["flash", "teaser"], default="teaser")
     g.add_argument("--out", required=True, help="FILE.mp4 (FILE.gif, FILE_triptych.png and FILE.json next to it)")
-    g.add_argument("--variant", choices=["scalar_rgb", "llvm_ad_rgb"],
-                   help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)")
+    g.add_argument(
+        "--variant",
+        choices=["scalar_rgb", "llvm_ad_rgb"],
+        help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)",
+    )
     g.add_argument("--spp", type=_positive, help="samples per pixel (default: 32 teaser / 16 flash; 4 in scalar_rgb)")
     g.add_argument("--frames", type=_positive, help="time steps to render (default: every exported frame)")
     g.add_argument("--res", help="WxH (default: 384x216 teaser, 160x90 in scalar_rgb; flash: the map size)")
@@ -123,7 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=_seed, default=0, help="from a run: the sampling seed")
     g.add_argument("--fps", type=_fps, default=20.0)
 
-    v = sub.add_parser("evaluate", parents=[writes], help="the paper's metrics (Gram, SWD, non-straightness) for one or more runs")
+    v = sub.add_parser(
+        "evaluate", parents=[writes], help="the paper's metrics (Gram, SWD, non-straightness) for one or more runs"
+    )
     v.add_argument("runs", nargs="+", metavar="RUN", help="ndae runs (rgb, svbrdf) and/or frame-wise baseline runs")
     v.add_argument("--exemplar", required=True, help="the exemplar the runs were trained on")
     v.add_argument("--relit-gt", help="svBRDF: folder with top/, left/, bottom-right/ ground-truth relit frames")
@@ -131,7 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--features", choices=["auto", "vgg19", "random"], help="feature network (default: auto)")
     v.add_argument("--seed", type=_seed, default=0)
 
-    y = sub.add_parser("synth", parents=[writes], help="a synthetic dynamic material with relit ground truth (see --list)")
+    y = sub.add_parser(
+        "synth", parents=[writes], help="a synthetic dynamic material with relit ground truth (see --list)"
+    )
     y.add_argument("name", nargs="?", help="rust, varnish or patina")
     y.add_argument("--list", action="store_true", help="list the materials")
     y.add_argument("--out", help="folder: exemplar/, relit/{top,left,bottom-right}/, maps/ (EXR), synth.json")
@@ -139,7 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--frames", type=_positive, default=100)
     y.add_argument("--seed", type=_seed, default=0)
 
-    b = sub.add_parser("baseline", parents=[writes], help="baselines to compare with; `framewise`: per-frame texture optimisation")
+    b = sub.add_parser(
+        "baseline", parents=[writes], help="baselines to compare with; `framewise`: per-frame texture optimisation"
+    )
     b.add_argument("method", choices=["framewise"])
     b.add_argument("exemplar")
     b.add_argument("--out", required=True, help="baseline run folder (config.json, frames/)")
@@ -151,8 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", parents=[writes], help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
-    d.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb",
-                   help="rgb: rusting steel texture; svbrdf: flash-lit patinating copper, relit")
+    d.add_argument(
+        "--kind",
+        choices=["rgb", "svbrdf"],
+        default="rgb",
+        help="rgb: rusting steel texture; svbrdf: flash-lit patinating copper, relit",
+    )
     d.add_argument("--iters", type=_positive, help="override the quick preset's iteration count")
     d.add_argument("--size", type=_positive, help=argparse.SUPPRESS)
     d.add_argument("--exemplar", help=argparse.SUPPRESS)
@@ -171,7 +223,9 @@ def cmd_train(a) -> dict:
     if a.size:
         changes["size"] = a.size
         if cfg.kind == "svbrdf":  # keep the preset's crop : frame ratio
-            changes["crop"] = max(cfg.unet.multiple, round(a.size * cfg.crop / cfg.size / cfg.unet.multiple) * cfg.unet.multiple)
+            changes["crop"] = max(
+                cfg.unet.multiple, round(a.size * cfg.crop / cfg.size / cfg.unet.multiple) * cfg.unet.multiple
+            )
     if a.features:
         changes["features"] = a.features
     cfg = dataclasses.replace(cfg, **changes)
@@ -180,8 +234,10 @@ def cmd_train(a) -> dict:
     if a.iters:
         cfg = cfg.with_iters(a.iters)
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None)
-    print(f"trained {res['iters_done']}/{res['iters_total']} iterations, final loss {res['final_loss']}, "
-          f"features {res['features']}; run in {a.out}")
+    print(
+        f"trained {res['iters_done']}/{res['iters_total']} iterations, final loss {res['final_loss']}, "
+        f"features {res['features']}; run in {a.out}"
+    )
     return res
 
 
@@ -194,8 +250,15 @@ def cmd_sample(a) -> dict:
     out = OutputFolder.open(a.out, "sample", overwrite=getattr(a, "overwrite", False))
     loaded, size, times = sample_setup(a)
     tic = time.perf_counter()
-    info = {"format": "ndae-sample", "run": str(Path(a.run).resolve()), "kind": loaded.config.kind,
-            "iteration": loaded.iteration, "size": size, "seed": a.seed, "times": [round(float(t), 6) for t in times]}
+    info = {
+        "format": "ndae-sample",
+        "run": str(Path(a.run).resolve()),
+        "kind": loaded.config.kind,
+        "iteration": loaded.iteration,
+        "size": size,
+        "seed": a.seed,
+        "times": [round(float(t), 6) for t in times],
+    }
     with out:
         if loaded.config.kind == "svbrdf":
             info.update(_sample_svbrdf(loaded, size, times, a, out))
@@ -207,8 +270,10 @@ def cmd_sample(a) -> dict:
         info["seconds"] = round(time.perf_counter() - tic, 3)
         write_json(out.path("sample.json"), info)
     where = "centre/, maps/" if loaded.config.kind == "svbrdf" else "frames/"
-    print(f"sampled {len(times)} frames at {size}x{size} in {info['seconds']:.1f} s ({info['solver_steps']} solver "
-          f"steps) -> {out.root}/ ({where} and videos)")
+    print(
+        f"sampled {len(times)} frames at {size}x{size} in {info['seconds']:.1f} s ({info['solver_steps']} solver "
+        f"steps) -> {out.root}/ ({where} and videos)"
+    )
     return info
 
 
@@ -222,8 +287,14 @@ def _sample_svbrdf(loaded, size, times, a, out) -> dict:
     write_sequence(centre, out, "centre", "centre.mp4", a.fps)
     sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
     write_sequence(sheets, out, "maps", "maps.mp4", a.fps)
-    return {"solver_steps": steps, "brdf": loaded.config.brdf, "light_intensity": intensity(loaded),
-            "centre": str(out.root / "centre"), "maps": str(out.root / "maps"), "map_sheet_order": list(SHEET_ORDER)}
+    return {
+        "solver_steps": steps,
+        "brdf": loaded.config.brdf,
+        "light_intensity": intensity(loaded),
+        "centre": str(out.root / "centre"),
+        "maps": str(out.root / "maps"),
+        "map_sheet_order": list(SHEET_ORDER),
+    }
 
 
 def _demo_train(a, kind: str):
@@ -238,14 +309,18 @@ def _demo_train(a, kind: str):
         cfg = dataclasses.replace(cfg, size=a.size, crop=a.size // 2 if kind == "svbrdf" else 0)
     if a.iters:
         cfg = cfg.with_iters(a.iters)
-    print(f"ndae demo: training the quick {kind} preset ({cfg.iters} iterations at {cfg.size}x{cfg.size}) on "
-          f"{exemplar.name}")
+    print(
+        f"ndae demo: training the quick {kind} preset ({cfg.iters} iterations at {cfg.size}x{cfg.size}) on "
+        f"{exemplar.name}"
+    )
     budget = DEMO_TRAIN_BUDGET_S[kind]
     res = train(exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=budget)
     if res["iters_done"] < res["iters_total"]:
-        print(f"ndae demo: stopped training at {res['iters_done']}/{res['iters_total']} iterations after "
-              f"{budget // 60} min (this machine is slower than the preset assumes); "
-              f"`ndae demo` again resumes it")
+        print(
+            f"ndae demo: stopped training at {res['iters_done']}/{res['iters_total']} iterations after "
+            f"{budget // 60} min (this machine is slower than the preset assumes); "
+            f"`ndae demo` again resumes it"
+        )
     return exemplar, run, cfg
 
 
@@ -288,20 +363,42 @@ def _demo(a, files, tic: float) -> dict:
     n = len(loaded.meta["exemplar_times"])
     times = frame_times(cfg, n)
     picks = np.linspace(0, n - 1, 6).round().astype(int)
-    summary = {"kind": a.kind, "run": str(run), "train_iterations": loaded.iteration,
-               "features": loaded.meta["feature_net"]["features"]}
+    summary = {
+        "kind": a.kind,
+        "run": str(run),
+        "train_iterations": loaded.iteration,
+        "features": loaded.meta["feature_net"]["features"],
+    }
     lines = [f"run folder (config, checkpoint, log, previews): {run}"]
     if a.kind == "svbrdf":
         size = cfg.size  # the exemplar's own size: the flash geometry (and so the highlight) is comparable
         ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
-        info = cmd_sample(argparse.Namespace(run=str(run), out=str(out / "sample"), size=size, frames=n, seed=1, fps=20.0,
-                                             overwrite=a.overwrite))
-        cmd_relight(argparse.Namespace(run=str(run), out=str(out / "relit"), light=list(NOVEL_LIGHTS), rotating=True,
-                                       renderer="jax", size=size, frames=n, seed=1, fps=20.0, variant=None, spp=16,
-                                       overwrite=a.overwrite))
+        info = cmd_sample(
+            argparse.Namespace(
+                run=str(run), out=str(out / "sample"), size=size, frames=n, seed=1, fps=20.0, overwrite=a.overwrite
+            )
+        )
+        cmd_relight(
+            argparse.Namespace(
+                run=str(run),
+                out=str(out / "relit"),
+                light=list(NOVEL_LIGHTS),
+                rotating=True,
+                renderer="jax",
+                size=size,
+                frames=n,
+                seed=1,
+                fps=20.0,
+                variant=None,
+                spp=16,
+                overwrite=a.overwrite,
+            )
+        )
         from PIL import Image
 
-        read = lambda folder: np.stack([np.asarray(Image.open(folder / f"frame_{i:04d}.png"), np.float32) / 255 for i in range(n)])
+        read = lambda folder: np.stack(
+            [np.asarray(Image.open(folder / f"frame_{i:04d}.png"), np.float32) / 255 for i in range(n)]
+        )
         centre = read(out / "sample" / "centre")
         both = side_by_side(ex.frames[ex.index_at(times)], centre)
         up = max(1, 256 // size)
@@ -310,14 +407,23 @@ def _demo(a, files, tic: float) -> dict:
         rows = [ex.frames[ex.index_at(times)], centre] + [read(out / "relit" / l) for l in NOVEL_LIGHTS]
         _save_png(_strip(rows, picks), files.path("strip.png"), 2)
         _save_png(read(out / "sample" / "maps")[picks[-1]], files.path("maps_last_frame.png"), 2)
-        summary.update(sample_size=size, solver_steps=info["solver_steps"], light_intensity=info["light_intensity"],
-                       side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), strip=str(out / "strip.png"),
-                       relit=str(out / "relit"), maps=str(out / "sample" / "maps"))
-        lines += [f"centre-flash renders and map sheets (D, S, Ru, Rv, N): {out / 'sample'}",
-                  f"novel flashes (top, left, bottom-right) and a rotating light: {out / 'relit'}",
-                  f"exemplar | centre render video: {mp4}  (and {gif.name})",
-                  f"rows: exemplar, centre render, top, left, bottom-right at six times: {out / 'strip.png'}",
-                  f"maps of the last frame: {out / 'maps_last_frame.png'}"]
+        summary.update(
+            sample_size=size,
+            solver_steps=info["solver_steps"],
+            light_intensity=info["light_intensity"],
+            side_by_side_mp4=str(mp4),
+            side_by_side_gif=str(gif),
+            strip=str(out / "strip.png"),
+            relit=str(out / "relit"),
+            maps=str(out / "sample" / "maps"),
+        )
+        lines += [
+            f"centre-flash renders and map sheets (D, S, Ru, Rv, N): {out / 'sample'}",
+            f"novel flashes (top, left, bottom-right) and a rotating light: {out / 'relit'}",
+            f"exemplar | centre render video: {mp4}  (and {gif.name})",
+            f"rows: exemplar, centre render, top, left, bottom-right at six times: {out / 'strip.png'}",
+            f"maps of the last frame: {out / 'maps_last_frame.png'}",
+        ]
     else:
         size = 2 * cfg.size
         images, steps = sample_images(loaded, size, times, seed=1)
@@ -333,13 +439,21 @@ def _demo(a, files, tic: float) -> dict:
         gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
         _save_png(np.tile(images[-1], (2, 2, 1)), files.path("tiled_last_frame.png"), up)
         _save_png(_strip([ex_frames, images], picks), files.path("strip.png"), 2)
-        summary.update(sample_size=size, solver_steps=steps, sample_frames=str(sample_dir / "frames"),
-                       side_by_side_mp4=str(mp4), side_by_side_gif=str(gif), tiled=str(out / "tiled_last_frame.png"),
-                       strip=str(out / "strip.png"))
-        lines += [f"synthesised frames ({size}x{size}, twice the training size): {sample_dir / 'frames'}",
-                  f"exemplar | synthesis video: {mp4}  (and {gif.name})",
-                  f"2x2 tiling of the last frame (seamless): {out / 'tiled_last_frame.png'}",
-                  f"exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}"]
+        summary.update(
+            sample_size=size,
+            solver_steps=steps,
+            sample_frames=str(sample_dir / "frames"),
+            side_by_side_mp4=str(mp4),
+            side_by_side_gif=str(gif),
+            tiled=str(out / "tiled_last_frame.png"),
+            strip=str(out / "strip.png"),
+        )
+        lines += [
+            f"synthesised frames ({size}x{size}, twice the training size): {sample_dir / 'frames'}",
+            f"exemplar | synthesis video: {mp4}  (and {gif.name})",
+            f"2x2 tiling of the last frame (seamless): {out / 'tiled_last_frame.png'}",
+            f"exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}",
+        ]
     wall = time.perf_counter() - tic
     summary["wall_seconds"] = round(wall, 1)
     files.path("demo.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -351,20 +465,28 @@ def _demo(a, files, tic: float) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from export.exr import ExportError
     from ode.checkpoint import RunError
     from ode.exemplar import ExemplarError
     from ode.features import WeightsError
     from ode.solve import StiffODEError
     from ode.train import NaNLossError
-    from export.exr import ExportError
 
     from .evaluation import cmd_baseline, cmd_evaluate, cmd_synth
     from .svbrdf import cmd_export, cmd_relight, cmd_render
 
     try:
-        {"train": cmd_train, "sample": cmd_sample, "relight": cmd_relight, "export": cmd_export,
-         "render": cmd_render, "evaluate": cmd_evaluate, "synth": cmd_synth, "baseline": cmd_baseline,
-         "demo": cmd_demo}[args.command](args)
+        {
+            "train": cmd_train,
+            "sample": cmd_sample,
+            "relight": cmd_relight,
+            "export": cmd_export,
+            "render": cmd_render,
+            "evaluate": cmd_evaluate,
+            "synth": cmd_synth,
+            "baseline": cmd_baseline,
+            "demo": cmd_demo,
+        }[args.command](args)
     except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)
         return 2

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 
 def sample_setup(a):
     """The run, size and frame times of sample / relight / export (the same defaults, so they produce the same maps
@@ -15,8 +13,9 @@ def sample_setup(a):
     cfg = loaded.config
     size = a.size or cfg.size
     n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
-    check_fits(sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n),
-               cfg.unet.multiple)
+    check_fits(
+        sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n), cfg.unet.multiple
+    )
     return loaded, size, frame_times(cfg, n, warmup=getattr(a, "warmup", False))
 
 

@@ -24,9 +24,11 @@ def cmd_synth(a) -> dict | None:
     tic = time.perf_counter()
     with OutputFolder.open(a.out, "synth", overwrite=a.overwrite) as out:
         info = write_dataset(a.name, out, size=a.size, frames=a.frames, seed=a.seed)
-    print(f"synthesised '{a.name}': {a.frames} frames at {a.size}x{a.size} with {info['renderer']} in "
-          f"{time.perf_counter() - tic:.1f} s -> {a.out}/exemplar (train on this), {a.out}/relit (--relit-gt), "
-          f"{a.out}/maps (true maps, EXR)")
+    print(
+        f"synthesised '{a.name}': {a.frames} frames at {a.size}x{a.size} with {info['renderer']} in "
+        f"{time.perf_counter() - tic:.1f} s -> {a.out}/exemplar (train on this), {a.out}/relit (--relit-gt), "
+        f"{a.out}/maps (true maps, EXR)"
+    )
     return info
 
 
@@ -35,10 +37,13 @@ def cmd_baseline(a) -> dict:
     from ode.framewise import framewise
 
     with OutputFolder.open(a.out, "baseline", overwrite=a.overwrite) as out:
-        info = framewise(a.exemplar, out, size=a.size, frames=a.frames, iters=a.iters, features=a.features or "auto",
-                         seed=a.seed)
-    print(f"frame-wise baseline: {info['frames']} frames at {info['size']}x{info['size']}, {info['iters_per_frame']} "
-          f"steps each, in {info['seconds']:.1f} s -> {a.out}/frames")
+        info = framewise(
+            a.exemplar, out, size=a.size, frames=a.frames, iters=a.iters, features=a.features or "auto", seed=a.seed
+        )
+    print(
+        f"frame-wise baseline: {info['frames']} frames at {info['size']}x{info['size']}, {info['iters_per_frame']} "
+        f"steps each, in {info['seconds']:.1f} s -> {a.out}/frames"
+    )
     return info
 
 
@@ -73,8 +78,8 @@ def cmd_evaluate(a) -> dict:
     exemplar's own non-straightness, and for svBRDF runs realism under novel flashes against ground truth."""
     from functools import cache
 
-    from metrics import non_straightness, realism
     from export.outdir import check_output_file
+    from metrics import non_straightness, realism
     from metrics.figures import DESCRIPTIONS, figures
     from ode.checkpoint import write_json
     from ode.exemplar import load_exemplar
@@ -85,8 +90,10 @@ def cmd_evaluate(a) -> dict:
     if a.relit_gt:  # bad input fails before any sampling
         for light in NOVEL_LIGHTS:
             if not (Path(a.relit_gt) / light).is_dir():
-                raise ValueError(f"{Path(a.relit_gt) / light}: missing ground-truth relit frames "
-                                 f"(expected {', '.join(l + '/' for l in NOVEL_LIGHTS)})")
+                raise ValueError(
+                    f"{Path(a.relit_gt) / light}: missing ground-truth relit frames "
+                    f"(expected {', '.join(l + '/' for l in NOVEL_LIGHTS)})"
+                )
 
     @cache
     def frames_of(folder: str, size: int):  # each exemplar / ground-truth folder is read once per size
@@ -100,9 +107,17 @@ def cmd_evaluate(a) -> dict:
         ex = frames_of(a.exemplar, size)
         targets = ex.frames[ex.index_at(unit)]
         r = realism(features, frames, targets, seed=a.seed)
-        row = {"method": label, "run": str(Path(run).resolve()), "kind": kind, "size": size, "frames": len(frames),
-               "gram": r["gram"], "swd": r["swd"], "non_straightness": non_straightness(features, frames),
-               **figures(frames, ex.frames, seed=a.seed).to_dict()}
+        row = {
+            "method": label,
+            "run": str(Path(run).resolve()),
+            "kind": kind,
+            "size": size,
+            "frames": len(frames),
+            "gram": r["gram"],
+            "swd": r["swd"],
+            "non_straightness": non_straightness(features, frames),
+            **figures(frames, ex.frames, seed=a.seed).to_dict(),
+        }
         if kind == "svbrdf" and a.relit_gt:
             novel = {}
             for light in NOVEL_LIGHTS:
@@ -116,24 +131,49 @@ def cmd_evaluate(a) -> dict:
         sizes.add(size)
     size = sorted(sizes)[0]
     ex = frames_of(a.exemplar, size)
-    rows.append({"method": "exemplar", "kind": "exemplar", "size": size, "frames": len(ex.frames),
-                 "non_straightness": non_straightness(features, ex.frames)})
-    result = {"format": "ndae-metrics", "exemplar": str(Path(a.exemplar).resolve()), "feature_net": features.info, "seed": a.seed,
-              "metrics": {"gram": "mean Gram-matrix distance to the exemplar frame at the same time",
-                          "swd": "mean sliced Wasserstein distance, same pairing",
-                          "non_straightness": "mean angle (rad) between successive feature-trajectory steps",
-                          **DESCRIPTIONS},
-              "rows": rows}
+    rows.append(
+        {
+            "method": "exemplar",
+            "kind": "exemplar",
+            "size": size,
+            "frames": len(ex.frames),
+            "non_straightness": non_straightness(features, ex.frames),
+        }
+    )
+    result = {
+        "format": "ndae-metrics",
+        "exemplar": str(Path(a.exemplar).resolve()),
+        "feature_net": features.info,
+        "seed": a.seed,
+        "metrics": {
+            "gram": "mean Gram-matrix distance to the exemplar frame at the same time",
+            "swd": "mean sliced Wasserstein distance, same pairing",
+            "non_straightness": "mean angle (rad) between successive feature-trajectory steps",
+            **DESCRIPTIONS,
+        },
+        "rows": rows,
+    }
     write_json(out, result)
     _print_table(result)
     return result
 
 
 def _print_table(result: dict) -> None:
-    cols = [("method", "method"), ("time_order", "order"), ("structure", "struct."), ("first_patch", "p0"),
-            ("first_gradient_ratio", "g0"), ("change", "change"), ("colour_path", "colour"),
-            ("gram", "Gram"), ("swd", "SWD"), ("non_straightness", "non-straight."),
-            ("gram_novel", "Gram novel"), ("swd_novel", "SWD novel"), ("seconds", "s")]
+    cols = [
+        ("method", "method"),
+        ("time_order", "order"),
+        ("structure", "struct."),
+        ("first_patch", "p0"),
+        ("first_gradient_ratio", "g0"),
+        ("change", "change"),
+        ("colour_path", "colour"),
+        ("gram", "Gram"),
+        ("swd", "SWD"),
+        ("non_straightness", "non-straight."),
+        ("gram_novel", "Gram novel"),
+        ("swd_novel", "SWD novel"),
+        ("seconds", "s"),
+    ]
     fmt = lambda v: "-" if v is None else (f"{v:.4f}" if isinstance(v, float) else str(v))
     table = [[c[1] for c in cols]] + [[fmt(r.get(k)) for k, _ in cols] for r in result["rows"]]
     widths = [max(len(row[i]) for row in table) for i in range(len(cols))]

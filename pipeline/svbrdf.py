@@ -11,44 +11,78 @@ import numpy as np
 from .commands import intensity, sample_setup, write_sequence
 
 
-def export_maps(loaded, size, times, seed, out, sub: str = "", half: bool = False, png: int | None = None,
-                progress: bool = True) -> tuple[dict, int]:
+def export_maps(
+    loaded, size, times, seed, out, sub: str = "", half: bool = False, png: int | None = None, progress: bool = True
+) -> tuple[dict, int]:
     """Sample the run's maps and write them into the output folder ``out`` as ``sub/frame_NNNN.exr`` +
     ``sub/manifest.json``; returns (manifest, steps)."""
+    from tqdm import tqdm
+
     import renderer
     from export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest, write_png_maps
     from ode import __version__
     from ode.sample import normals, sample_maps
-    from tqdm import tqdm
 
     at = lambda name: out.path(f"{sub}/{name}" if sub else name)
     maps, steps = sample_maps(loaded, size, times, seed=seed)
     ns = normals(maps)
     frames = []
     for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True, disable=not progress):
-        m = {"diffuse": maps.diffuse[i], "specular": maps.specular[i], "roughness": maps.roughness[i],
-             "height": maps.height[i], "normal": ns[i]}
+        m = {
+            "diffuse": maps.diffuse[i],
+            "specular": maps.specular[i],
+            "roughness": maps.roughness[i],
+            "height": maps.height[i],
+            "normal": ns[i],
+        }
         write_frame(at(frame_name(i)), m, half=half)
         if png:
             write_png_maps(lambda name: at(f"png/{name}"), i, m, bits=png)
-        frames.append({"file": frame_name(i), "time": round(float(times[i]), 6),
-                       "height_range": [float(maps.height[i].min()), float(maps.height[i].max())]})
+        frames.append(
+            {
+                "file": frame_name(i),
+                "time": round(float(times[i]), 6),
+                "height_range": [float(maps.height[i].min()), float(maps.height[i].max())],
+            }
+        )
     cfg = loaded.config
     manifest = {
-        "ndae_version": __version__, "run": str(Path(loaded.path).resolve()), "iteration": loaded.iteration,
-        "seed": seed, "size": size, "t_start": cfg.t_start, "t_end": cfg.t_end, "frames": frames,
-        "channels": list(CHANNELS), "pixel_type": "half" if half else "float32",
-        "brdf": {"model": "lambert + cook-torrance", "distribution": "ggx", "anisotropy": cfg.brdf,
-                 "masking": "separable smith-ggx", "fresnel": "schlick, F0 = specular",
-                 "alpha": f"roughness used directly as GGX alpha, clamped to [{renderer.ALPHA_MIN}, 1]",
-                 "tangent": "texture +u (image right) orthogonalised against the normal; bitangent = n x t",
-                 "normal": "from height: per-pixel central differences, edge padding, n = normalize(-dh/dx, -dh/dy, 1)"},
+        "ndae_version": __version__,
+        "run": str(Path(loaded.path).resolve()),
+        "iteration": loaded.iteration,
+        "seed": seed,
+        "size": size,
+        "t_start": cfg.t_start,
+        "t_end": cfg.t_end,
+        "frames": frames,
+        "channels": list(CHANNELS),
+        "pixel_type": "half" if half else "float32",
+        "brdf": {
+            "model": "lambert + cook-torrance",
+            "distribution": "ggx",
+            "anisotropy": cfg.brdf,
+            "masking": "separable smith-ggx",
+            "fresnel": "schlick, F0 = specular",
+            "alpha": f"roughness used directly as GGX alpha, clamped to [{renderer.ALPHA_MIN}, 1]",
+            "tangent": "texture +u (image right) orthogonalised against the normal; bitangent = n x t",
+            "normal": "from height: per-pixel central differences, edge padding, n = normalize(-dh/dx, -dh/dy, 1)",
+        },
         "light_intensity": float(loaded.variant.intensity(loaded.model)),
-        "camera": {"type": "pinhole", "fov_deg": renderer.geometry.FOV_DEG, "position": list(renderer.geometry.CAMERA),
-                   "look_at": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
-                   "plane": f"z = 0, x and y in [-{renderer.HALF_EXTENT:.6f}, {renderer.HALF_EXTENT:.6f}]"},
-        "flash": {"type": "point", "z": renderer.geometry.LIGHT_Z, "capture_position": [0.0, 0.0],
-                  "falloff": "inverse square", "tonemap": "clip(x, 1e-6, 1) ** (1 / 2.2)"},
+        "camera": {
+            "type": "pinhole",
+            "fov_deg": renderer.geometry.FOV_DEG,
+            "position": list(renderer.geometry.CAMERA),
+            "look_at": [0.0, 0.0, 0.0],
+            "up": [0.0, 1.0, 0.0],
+            "plane": f"z = 0, x and y in [-{renderer.HALF_EXTENT:.6f}, {renderer.HALF_EXTENT:.6f}]",
+        },
+        "flash": {
+            "type": "point",
+            "z": renderer.geometry.LIGHT_Z,
+            "capture_position": [0.0, 0.0],
+            "falloff": "inverse square",
+            "tonemap": "clip(x, 1e-6, 1) ** (1 / 2.2)",
+        },
         "colour_space": "linear Rec.709 / sRGB primaries; albedos are BRDF parameters (no gamma)",
         "orientation": "row 0 is the top of the image (+y, texture +v)",
         "png_maps": f"{png}-bit in png/ (height min-max normalised per frame, see height_range)" if png else None,
@@ -89,8 +123,15 @@ def cmd_relight(a) -> dict:
     named = [(name, np.broadcast_to(np.asarray(xy, np.float32), (len(times), 2))) for name, xy in lights]
     if a.rotating:
         named.append(("rotating", np.asarray(rotating_lights(len(times)))))
-    info = {"format": "ndae-relight", "run": str(Path(a.run).resolve()), "renderer": a.renderer, "size": size,
-            "seed": a.seed, "times": [round(float(t), 6) for t in times], "light_intensity": intensity(loaded)}
+    info = {
+        "format": "ndae-relight",
+        "run": str(Path(a.run).resolve()),
+        "renderer": a.renderer,
+        "size": size,
+        "seed": a.seed,
+        "times": [round(float(t), 6) for t in times],
+        "light_intensity": intensity(loaded),
+    }
     with out:
         if a.renderer == "jax":
             maps, steps = sample_maps(loaded, size, times, seed=a.seed)
@@ -103,19 +144,27 @@ def cmd_relight(a) -> dict:
             manifest, steps = export_maps(loaded, size, times, a.seed, out, "exr", progress=False)
             info["exr"] = str(out.root / "exr")
             info["seconds_per_frame"] = _mitsuba_flash(out, manifest, named, a.spp, a.fps)
-        info.update(lights={n: ("circle of radius 0.8 tan(25deg), one turn" if n == "rotating" else p[0].tolist())
-                            for n, p in named}, solver_steps=steps, seconds=round(time.perf_counter() - tic, 3))
+        info.update(
+            lights={
+                n: ("circle of radius 0.8 tan(25deg), one turn" if n == "rotating" else p[0].tolist()) for n, p in named
+            },
+            solver_steps=steps,
+            seconds=round(time.perf_counter() - tic, 3),
+        )
         write_json(out.path("relight.json"), info)
-    print(f"relit {len(times)} frames at {size}x{size} under {', '.join(n for n, _ in named)} with {a.renderer}"
-          f"{' (' + info['variant'] + ')' if 'variant' in info else ''} in {info['seconds']:.1f} s -> {out.root}/")
+    print(
+        f"relit {len(times)} frames at {size}x{size} under {', '.join(n for n, _ in named)} with {a.renderer}"
+        f"{' (' + info['variant'] + ')' if 'variant' in info else ''} in {info['seconds']:.1f} s -> {out.root}/"
+    )
     return info
 
 
 def _mitsuba_flash(out, manifest: dict, named, spp: int, fps: float) -> float:
     """Render every exported frame under every light with Mitsuba; returns seconds per rendered frame."""
+    from tqdm import tqdm
+
     from export.exr import read_frame
     from scenes.flash import FlashSequence, tonemap
-    from tqdm import tqdm
 
     folder = out.root / "exr"
     frames = [read_frame(folder / f["file"]) for f in manifest["frames"]]
@@ -167,12 +216,13 @@ def _frames_of(source: Path, a) -> tuple[Path, dict]:
 def cmd_render(a) -> dict:
     """Mitsuba renders over time of a run or an export folder: the flat flash-lit sample, or the teaser scene;
     MP4 + GIF + a triptych (start, middle, end)."""
+    from tqdm import tqdm
+
     from export.exr import read_frame
     from export.media import write_gif, write_mp4
     from export.outdir import OutputFolder
     from ode.checkpoint import write_json
     from scenes.variants import pick_variant
-    from tqdm import tqdm
 
     out = Path(a.out)
     if out.suffix.lower() != ".mp4":
@@ -182,9 +232,13 @@ def cmd_render(a) -> dict:
     variant = pick_variant(a.variant)
     scalar = variant.startswith("scalar")
     if scalar and not a.variant:
-        print("ndae: rendering with scalar_rgb (slow: one Python BSDF call per sample); defaults lowered", file=sys.stderr)
+        print(
+            "ndae: rendering with scalar_rgb (slow: one Python BSDF call per sample); defaults lowered", file=sys.stderr
+        )
     folder, manifest = _frames_of(Path(a.source), a)
-    picks = np.unique(np.linspace(0, len(manifest["frames"]) - 1, a.frames or len(manifest["frames"])).round().astype(int))
+    picks = np.unique(
+        np.linspace(0, len(manifest["frames"]) - 1, a.frames or len(manifest["frames"])).round().astype(int)
+    )
     size = manifest["size"]
     if a.scene == "teaser":
         from scenes.teaser import TeaserSequence, srgb
@@ -204,7 +258,9 @@ def cmd_render(a) -> dict:
         _, light = parse_light(a.light)
         scene, encode = FlashSequence(size, manifest["light_intensity"], res=res[0], spp=spp), tonemap
         render = lambda maps, i: scene.render(maps, light, seed=i)
-    frames = [read_frame(folder / manifest["frames"][i]["file"]) for i in picks]  # a damaged frame fails before any work
+    frames = [
+        read_frame(folder / manifest["frames"][i]["file"]) for i in picks
+    ]  # a damaged frame fails before any work
     tic = time.perf_counter()
     images = []
     for i, maps in zip(tqdm(picks, desc=f"render {a.scene} ({variant})", unit="frame", dynamic_ncols=True), frames):
@@ -217,15 +273,26 @@ def cmd_render(a) -> dict:
 
     thirds = images[[0, len(images) // 2, len(images) - 1]]
     gap = np.ones((res[1], 4, 3), np.float32)
-    info = {"format": "ndae-render", "source": str(folder), "scene": a.scene, "variant": variant, "res": list(res),
-            "spp": spp, "frames": len(images), "times": [manifest["frames"][i]["time"] for i in picks],
-            "seconds_per_frame": round(seconds / len(images), 4), "mp4": str(out)}
+    info = {
+        "format": "ndae-render",
+        "source": str(folder),
+        "scene": a.scene,
+        "variant": variant,
+        "res": list(res),
+        "spp": spp,
+        "frames": len(images),
+        "times": [manifest["frames"][i]["time"] for i in picks],
+        "seconds_per_frame": round(seconds / len(images), 4),
+        "mp4": str(out),
+    }
     with files:
         mp4, gif, triptych, js = (files.path(n) for n in names)
         write_mp4(images, mp4, fps=a.fps)
         write_gif(images, gif, fps=a.fps)
         Image.fromarray(to_uint8(np.concatenate([thirds[0], gap, thirds[1], gap, thirds[2]], axis=1))).save(triptych)
         write_json(js, info)
-    print(f"rendered {len(images)} frames of the {a.scene} scene at {res[0]}x{res[1]}, {spp} spp, {variant}: "
-          f"{info['seconds_per_frame']:.2f} s/frame -> {out} (+ .gif, _triptych.png)")
+    print(
+        f"rendered {len(images)} frames of the {a.scene} scene at {res[0]}x{res[1]}, {spp} spp, {variant}: "
+        f"{info['seconds_per_frame']:.2f} s/frame -> {out} (+ .gif, _triptych.png)"
+    )
     return info

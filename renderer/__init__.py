@@ -1,4 +1,5 @@
-"""The in-house analytic flash renderer: pure, differentiable JAX; no learning, no I/O (METHOD.md, "Flash renderer").
+"""The in-house analytic flash renderer: pure, differentiable JAX; no learning, no I/O (docs/method.md, "The flash
+renderer").
 
 - ``geometry``: the capture set-up (50-degree pinhole at z = 1 over the plane z = 0), pixel centres of a frame, of a
   crop at its true position, of shuffled pixels; named flash positions; the rotating light.
@@ -10,12 +11,35 @@
 from .brdf import ALPHA_MIN, cook_torrance, ggx_ndf, schlick_fresnel, smith_g1
 from .flash import SvbrdfMaps, render, shade, tonemap
 from .geometry import (
-    HALF_EXTENT, LIGHTS, NOVEL_LIGHTS, crop_points, frame_points, parse_light, pixel_points, rotating_lights,
+    HALF_EXTENT,
+    LIGHTS,
+    NOVEL_LIGHTS,
+    crop_points,
+    frame_points,
+    parse_light,
+    pixel_points,
+    rotating_lights,
 )
 from .normals import height_to_normal, shading_frame
 
 __all__ = [
-    "ALPHA_MIN", "HALF_EXTENT", "LIGHTS", "NOVEL_LIGHTS", "SvbrdfMaps", "cook_torrance", "crop_points", "frame_points",
-    "ggx_ndf", "height_to_normal", "parse_light", "pixel_points", "render", "rotating_lights", "schlick_fresnel",
-    "shade", "shading_frame", "smith_g1", "tonemap",
+    "ALPHA_MIN",
+    "HALF_EXTENT",
+    "LIGHTS",
+    "NOVEL_LIGHTS",
+    "SvbrdfMaps",
+    "cook_torrance",
+    "crop_points",
+    "frame_points",
+    "ggx_ndf",
+    "height_to_normal",
+    "parse_light",
+    "pixel_points",
+    "render",
+    "rotating_lights",
+    "schlick_fresnel",
+    "shade",
+    "shading_frame",
+    "smith_g1",
+    "tonemap",
 ]

@@ -11,13 +11,13 @@ from jaxtyping import Array, Float
 ALPHA_MIN = 1e-3  # roughness is clamped to [ALPHA_MIN, 1] where it is used (a zero alpha makes D a delta)
 
 
-def ggx_ndf(h: Float[Array, "... 3"], au: Array, av: Array) -> Float[Array, "..."]:
+def ggx_ndf(h: Float[Array, "... 3"], au: Array, av: Array) -> Float[Array, ...]:
     """Anisotropic GGX distribution of unit half-vectors h; integrates to 1 projected on the normal."""
     x, y, z = h[..., 0] / au, h[..., 1] / av, h[..., 2]
     return jnp.where(z > 0, 1.0 / (jnp.pi * au * av * jnp.square(x * x + y * y + z * z)), 0.0)
 
 
-def smith_g1(v: Float[Array, "... 3"], au: Array, av: Array) -> Float[Array, "..."]:
+def smith_g1(v: Float[Array, "... 3"], au: Array, av: Array) -> Float[Array, ...]:
     """Smith masking of direction v for anisotropic GGX: 1 / (1 + Lambda), Lambda = (sqrt(1 + a^2 tan^2) - 1) / 2."""
     z2 = jnp.maximum(jnp.square(v[..., 2]), 1e-12)
     a2t2 = (jnp.square(au * v[..., 0]) + jnp.square(av * v[..., 1])) / z2
@@ -29,8 +29,12 @@ def schlick_fresnel(f0: Float[Array, "... 3"], cos_d: Array) -> Float[Array, "..
 
 
 def cook_torrance(
-    wi: Float[Array, "... 3"], wo: Float[Array, "... 3"], diffuse: Float[Array, "... 3"],
-    specular: Float[Array, "... 3"], au: Array, av: Array,
+    wi: Float[Array, "... 3"],
+    wo: Float[Array, "... 3"],
+    diffuse: Float[Array, "... 3"],
+    specular: Float[Array, "... 3"],
+    au: Array,
+    av: Array,
 ) -> Float[Array, "... 3"]:
     """BRDF value f(wi, wo) (without the cosine), zero where either direction is below the surface."""
     au = jnp.clip(au, ALPHA_MIN, 1.0)

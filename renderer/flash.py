@@ -1,4 +1,4 @@
-"""Flash rendering of svBRDF maps (METHOD.md): pixel = f(wi, wo) cos_i I / d^2 for a point light of intensity I
+"""Flash rendering of svBRDF maps (docs/method.md): pixel = f(wi, wo) cos_i I / d^2 for a point light of intensity I
 at (x, y, 1), seen from the pinhole at (0, 0, 1); then tone mapping clip(., 1e-6, 1)^(1/2.2).
 
 ``shade`` works on any batch of surface points (a frame, a crop at its true position, shuffled pixels), so one
@@ -22,7 +22,7 @@ class SvbrdfMaps(NamedTuple):
     diffuse: Float[Array, "... 3"]
     specular: Float[Array, "... 3"]
     roughness: Float[Array, "... 2"]
-    height: Float[Array, "..."]
+    height: Float[Array, ...]
 
     def normal(self) -> Float[Array, "h w 3"]:
         return height_to_normal(self.height)
@@ -33,7 +33,10 @@ def _unit(v):
 
 
 def shade(
-    maps: SvbrdfMaps, normal: Float[Array, "... 3"], points: Float[Array, "... 2"], light: Float[Array, " 2"],
+    maps: SvbrdfMaps,
+    normal: Float[Array, "... 3"],
+    points: Float[Array, "... 2"],
+    light: Float[Array, " 2"],
     intensity: Array,
 ) -> Float[Array, "... 3"]:
     """Linear pixel values of the maps at surface points (x, y, 0) with the given unit normals."""
@@ -56,7 +59,11 @@ def tonemap(x: Array) -> Array:
 
 
 def render(
-    maps: SvbrdfMaps, points: Float[Array, "h w 2"], light: Float[Array, " 2"], intensity: Array, flat: bool = False,
+    maps: SvbrdfMaps,
+    points: Float[Array, "h w 2"],
+    light: Float[Array, " 2"],
+    intensity: Array,
+    flat: bool = False,
 ) -> Float[Array, "h w 3"]:
     """Tone-mapped flash render of (h, w) maps at the given pixel centres; ``flat`` ignores the height."""
     n = jnp.zeros_like(maps.diffuse).at[..., 2].set(1.0) if flat else maps.normal()

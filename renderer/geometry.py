@@ -17,7 +17,10 @@ LIGHT_Z = 1.0
 
 # Flash positions (x, y) in the z = 1 plane: the capture flash next to the lens, and the paper's novel flashes.
 LIGHTS: dict[str, tuple[float, float]] = {
-    "centre": (0.0, 0.0), "top": (0.0, 0.6), "left": (-0.5, 0.0), "bottom-right": (0.5, -0.5),
+    "centre": (0.0, 0.0),
+    "top": (0.0, 0.6),
+    "left": (-0.5, 0.0),
+    "bottom-right": (0.5, -0.5),
 }
 NOVEL_LIGHTS = ("top", "left", "bottom-right")
 
@@ -43,7 +46,7 @@ def crop_points(full: int, crop: int, row: Array | int, col: Array | int) -> Flo
 
 
 def rotating_lights(n: int, radius: float = 0.8 * HALF_EXTENT) -> Float[Array, "n 2"]:
-    """n flash positions on a circle in the z = 1 plane (METHOD.md: radius 0.8 tan 25deg), starting at +x."""
+    """n flash positions on a circle in the z = 1 plane (radius 0.8 tan 25deg, docs/method.md), starting at +x."""
     a = jnp.arange(n) * (2 * math.pi / n)
     return jnp.stack([radius * jnp.cos(a), radius * jnp.sin(a)], axis=-1)
 
@@ -57,6 +60,7 @@ def parse_light(spec: str) -> tuple[str, tuple[float, float]]:
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError
     except ValueError:
-        raise ValueError(f"light '{spec}': use one of {', '.join(LIGHTS)} or X,Y (finite numbers: a position in the "
-                         f"z = 1 plane)") from None
+        raise ValueError(
+            f"light '{spec}': use one of {', '.join(LIGHTS)} or X,Y (finite numbers: a position in the z = 1 plane)"
+        ) from None
     return f"x{x:+.3f}_y{y:+.3f}", (x, y)

@@ -1,4 +1,4 @@
-"""Height -> normal and the shading frame (METHOD.md): central differences with edge padding,
+"""Height -> normal and the shading frame (docs/method.md): central differences with edge padding,
 n = normalize(-dh/dx, -dh/dy, 1) with derivatives per pixel and +y pointing up the image (row 0 is +y);
 tangent = world x orthogonalised against n, bitangent = n x tangent."""
 

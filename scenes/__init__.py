@@ -1,1 +1,1 @@
-"""Mitsuba 3 scenes and the BSDF plugin that matches renderer/. Arrives with the Mitsuba issue."""
+"""Mitsuba 3 scenes and the BSDF plugin that matches renderer/."""

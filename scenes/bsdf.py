@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 from renderer.brdf import ALPHA_MIN  # the same clamp as the JAX renderer
+
 P_SPEC_RANGE = (0.1, 0.9)
 _REGISTERED: set[str] = set()
 
@@ -49,10 +50,17 @@ def _make_class():
             self.alpha_u = props.get_texture("alpha_u", 0.3)
             self.alpha_v = props.get_texture("alpha_v", 0.3)
             self.normal = props.get_unbounded_texture("normal") if "normal" in props else None
-            flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
-                     | mi.BSDFFlags.Anisotropic | mi.BSDFFlags.SpatiallyVarying)
-            self.m_components = [mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide,
-                                 mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.Anisotropic]
+            flags = (
+                mi.BSDFFlags.DiffuseReflection
+                | mi.BSDFFlags.GlossyReflection
+                | mi.BSDFFlags.FrontSide
+                | mi.BSDFFlags.Anisotropic
+                | mi.BSDFFlags.SpatiallyVarying
+            )
+            self.m_components = [
+                mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide,
+                mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.Anisotropic,
+            ]
             self.m_flags = flags
 
         # -- the mapped shading frame (in the surface's local coordinates)
@@ -98,7 +106,9 @@ def _make_class():
             return kd / math.pi + spec
 
         def _valid(self, si, wo_local, wi_m, wo_m):
-            return (mi.Frame3f.cos_theta(si.wi) > 0) & (mi.Frame3f.cos_theta(wo_local) > 0) & (wi_m.z > 0) & (wo_m.z > 0)
+            return (
+                (mi.Frame3f.cos_theta(si.wi) > 0) & (mi.Frame3f.cos_theta(wo_local) > 0) & (wi_m.z > 0) & (wo_m.z > 0)
+            )
 
         def _pdf(self, wi_m, wo_m, kd, ks, au, av):
             p_spec = self._p_spec(kd, ks)
@@ -140,7 +150,9 @@ def _make_class():
             bs.wo = wo
             bs.pdf = self._pdf(wi_m, wo_m, kd, ks, au, av)
             bs.eta = 1.0
-            bs.sampled_type = mi.UInt32(dr.select(choose_spec, +mi.BSDFFlags.GlossyReflection, +mi.BSDFFlags.DiffuseReflection))
+            bs.sampled_type = mi.UInt32(
+                dr.select(choose_spec, +mi.BSDFFlags.GlossyReflection, +mi.BSDFFlags.DiffuseReflection)
+            )
             bs.sampled_component = dr.select(choose_spec, mi.UInt32(1), mi.UInt32(0))
             ok = active & self._valid(si, wo, wi_m, wo_m) & (bs.pdf > 0)
             value = self._brdf(wo_m, wi_m, kd, ks, au, av) * dr.maximum(wo_m.z, 0.0)

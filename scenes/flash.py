@@ -27,8 +27,10 @@ def ndae_bsdf(maps: dict[str, np.ndarray], filter_type: str = "nearest", uv_scal
     import mitsuba as mi
 
     tex = {
-        "diffuse": texture(maps["diffuse"], filter_type), "specular": texture(maps["specular"], filter_type),
-        "alpha_u": texture(maps["roughness"][..., 0], filter_type), "alpha_v": texture(maps["roughness"][..., 1], filter_type),
+        "diffuse": texture(maps["diffuse"], filter_type),
+        "specular": texture(maps["specular"], filter_type),
+        "alpha_u": texture(maps["roughness"][..., 0], filter_type),
+        "alpha_v": texture(maps["roughness"][..., 1], filter_type),
         "normal": texture(maps["normal"], filter_type),
     }
     if uv_scale != 1.0:
@@ -42,17 +44,24 @@ def camera(res: int, spp: int) -> dict:
     jitter), which is what renderer/ evaluates: a deterministic render for exact comparisons."""
     import mitsuba as mi
 
-    sampler = {"type": "stratified", "sample_count": 1, "jitter": False} if spp == 0 else {"type": "independent", "sample_count": spp}
+    sampler = (
+        {"type": "stratified", "sample_count": 1, "jitter": False}
+        if spp == 0
+        else {"type": "independent", "sample_count": spp}
+    )
     return {
-        "type": "perspective", "fov": FOV_DEG, "fov_axis": "x",
+        "type": "perspective",
+        "fov": FOV_DEG,
+        "fov_axis": "x",
         "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 1], target=[0, 0, 0], up=[0, 1, 0]),
         "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}, "pixel_format": "rgb"},
         "sampler": sampler,
     }
 
 
-def flash_scene(maps: dict[str, np.ndarray], light: tuple[float, float], intensity: float, res: int | None = None,
-                spp: int = 16) -> dict:
+def flash_scene(
+    maps: dict[str, np.ndarray], light: tuple[float, float], intensity: float, res: int | None = None, spp: int = 16
+) -> dict:
     """The flat sample under a flash at (x, y, 1); ``res`` defaults to the map size (one texel per pixel)."""
     import mitsuba as mi
 
@@ -61,10 +70,16 @@ def flash_scene(maps: dict[str, np.ndarray], light: tuple[float, float], intensi
         "type": "scene",
         "integrator": {"type": "direct"},
         "sensor": camera(res, spp),
-        "sample": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([HALF_EXTENT, HALF_EXTENT, 1.0]),
-                   "bsdf": ndae_bsdf(maps)},
-        "flash": {"type": "point", "position": [float(light[0]), float(light[1]), 1.0],
-                  "intensity": {"type": "uniform", "value": float(intensity)}},
+        "sample": {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f().scale([HALF_EXTENT, HALF_EXTENT, 1.0]),
+            "bsdf": ndae_bsdf(maps),
+        },
+        "flash": {
+            "type": "point",
+            "position": [float(light[0]), float(light[1]), 1.0],
+            "intensity": {"type": "uniform", "value": float(intensity)},
+        },
     }
 
 
@@ -94,9 +109,12 @@ class FlashSequence:
         from .bsdf import register
 
         register()
-        blank = {"diffuse": np.zeros((size, size, 3), np.float32), "specular": np.zeros((size, size, 3), np.float32),
-                 "roughness": np.full((size, size, 2), 0.5, np.float32),
-                 "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1))}
+        blank = {
+            "diffuse": np.zeros((size, size, 3), np.float32),
+            "specular": np.zeros((size, size, 3), np.float32),
+            "roughness": np.full((size, size, 2), 0.5, np.float32),
+            "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1)),
+        }
         self.size = size
         self.scene = mi.load_dict(flash_scene(blank, (0.0, 0.0), intensity, res, spp))
         self.params = mi.traverse(self.scene)
@@ -107,8 +125,13 @@ class FlashSequence:
 
         if maps["diffuse"].shape[0] != self.size:
             raise ValueError(f"maps of size {maps['diffuse'].shape[0]} given to a {self.size}^2 flash scene")
-        channels = {"diffuse": maps["diffuse"], "specular": maps["specular"], "alpha_u": maps["roughness"][..., 0:1],
-                    "alpha_v": maps["roughness"][..., 1:2], "normal": maps["normal"]}
+        channels = {
+            "diffuse": maps["diffuse"],
+            "specular": maps["specular"],
+            "alpha_u": maps["roughness"][..., 0:1],
+            "alpha_v": maps["roughness"][..., 1:2],
+            "normal": maps["normal"],
+        }
         for name, a in channels.items():
             self.params[f"sample.bsdf.{name}.data"] = mi.TensorXf(np.ascontiguousarray(np.flipud(a.astype(np.float32))))
         self.params["flash.position"] = mi.ScalarPoint3f(float(light[0]), float(light[1]), 1.0)

@@ -18,8 +18,7 @@ Layout written by :func:`write_dataset` (read by ``ndae train``, ``ndae evaluate
 from __future__ import annotations
 
 import json
-from pathlib import Path
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -81,8 +80,12 @@ def patina(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def _pack(diffuse, specular, au, av, height) -> dict[str, np.ndarray]:
-    return {"diffuse": np.clip(diffuse, 0, 1).astype(np.float32), "specular": np.clip(specular, 0, 1).astype(np.float32),
-            "roughness": np.clip(np.stack([au, av], -1), 1e-3, 1).astype(np.float32), "height": height.astype(np.float32)}
+    return {
+        "diffuse": np.clip(diffuse, 0, 1).astype(np.float32),
+        "specular": np.clip(specular, 0, 1).astype(np.float32),
+        "roughness": np.clip(np.stack([au, av], -1), 1e-3, 1).astype(np.float32),
+        "height": height.astype(np.float32),
+    }
 
 
 MATERIALS: dict[str, tuple[Callable, str]] = {
@@ -117,8 +120,9 @@ def render_jax(maps: dict[str, np.ndarray], light, intensity: float) -> np.ndarr
     return np.asarray(renderer.render(m, renderer.frame_points(maps["diffuse"].shape[0]), light, intensity))
 
 
-def write_dataset(name: str, out, size: int = 64, frames: int = 50, seed: int = 0, use_mitsuba: bool = True,
-                  progress: bool = True) -> dict:
+def write_dataset(
+    name: str, out, size: int = 64, frames: int = 50, seed: int = 0, use_mitsuba: bool = True, progress: bool = True
+) -> dict:
     """Render and write a synthetic material (layout in the module docstring) into the output folder ``out`` (an
     :class:`export.outdir.OutputFolder`). Renders use Mitsuba (the ``ndae`` plugin, one sample at each pixel centre)
     where available, else renderer/; both agree to ~1e-6 (tests)."""
@@ -154,14 +158,33 @@ def write_dataset(name: str, out, size: int = 64, frames: int = 50, seed: int = 
         write_png_sequence(np.stack(images[k]), out.sequence(f"relit/{k}", frames))
     for i, m in enumerate(maps):
         write_frame(out.path(f"maps/{frame_name(i)}"), m)
-    write_manifest(out.path(f"maps/{MANIFEST}").parent, {
-        "source": f"synthetic:{name}", "seed": seed, "size": size, "t_start": 0.0, "t_end": 1.0,
-        "frames": [{"file": frame_name(i), "time": float(t)} for i, t in enumerate(times)], "channels": list(CHANNELS),
-        "pixel_type": "float32", "light_intensity": INTENSITY,
-        "brdf": {"model": "lambert + cook-torrance", "distribution": "ggx", "anisotropy": "anisotropic"},
-    })
-    info = {"name": name, "description": MATERIALS[name][1], "size": size, "frames": frames, "seed": seed,
-            "light_intensity": INTENSITY, "renderer": renderer_name, "lights": {k: list(v) for k, v in lights.items()},
-            "exemplar": str(out.root / "exemplar"), "relit_gt": str(out.root / "relit"), "maps": str(out.root / "maps")}
+    write_manifest(
+        out.path(f"maps/{MANIFEST}").parent,
+        {
+            "source": f"synthetic:{name}",
+            "seed": seed,
+            "size": size,
+            "t_start": 0.0,
+            "t_end": 1.0,
+            "frames": [{"file": frame_name(i), "time": float(t)} for i, t in enumerate(times)],
+            "channels": list(CHANNELS),
+            "pixel_type": "float32",
+            "light_intensity": INTENSITY,
+            "brdf": {"model": "lambert + cook-torrance", "distribution": "ggx", "anisotropy": "anisotropic"},
+        },
+    )
+    info = {
+        "name": name,
+        "description": MATERIALS[name][1],
+        "size": size,
+        "frames": frames,
+        "seed": seed,
+        "light_intensity": INTENSITY,
+        "renderer": renderer_name,
+        "lights": {k: list(v) for k, v in lights.items()},
+        "exemplar": str(out.root / "exemplar"),
+        "relit_gt": str(out.root / "relit"),
+        "maps": str(out.root / "maps"),
+    }
     out.path("synth.json").write_text(json.dumps({"format": "ndae-synth", **info}, indent=2) + "\n")
     return info

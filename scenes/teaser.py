@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 
-
 def parametric_mesh(fn, nu: int, nv: int, repeat: tuple[int, int]):
     """A trimesh.Trimesh of the surface fn(u, v) -> (..., 3) over [0, 1]^2, with UVs (scaled by ``repeat``) and
     normals from the surface's partial derivatives (outward for a right-handed (u, v))."""
@@ -33,14 +32,20 @@ def parametric_mesh(fn, nu: int, nv: int, repeat: tuple[int, int]):
     a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
     faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
     uv = np.stack([u.ravel() * repeat[0], v.ravel() * repeat[1]], -1)
-    return trimesh.Trimesh(p.reshape(-1, 3), faces, vertex_normals=n.reshape(-1, 3), process=False,
-                           visual=trimesh.visual.TextureVisuals(uv=uv))
+    return trimesh.Trimesh(
+        p.reshape(-1, 3),
+        faces,
+        vertex_normals=n.reshape(-1, 3),
+        process=False,
+        visual=trimesh.visual.TextureVisuals(uv=uv),
+    )
 
 
 def _sphere(centre, r):
     def fn(u, v):
         th, ph = 2 * math.pi * u, math.pi * (1 - v)  # v = 0 at the bottom pole
         return np.stack([r * np.sin(ph) * np.cos(th), r * np.sin(ph) * np.sin(th), r * np.cos(ph)], -1) + centre
+
     return fn
 
 
@@ -49,6 +54,7 @@ def _torus(centre, big, small):
         th, ph = 2 * math.pi * u, 2 * math.pi * v
         ring = big + small * np.cos(ph)
         return np.stack([ring * np.cos(th), ring * np.sin(th), small * np.sin(ph)], -1) + centre
+
     return fn
 
 
@@ -57,10 +63,11 @@ def _vase(centre, height):
         th = 2 * math.pi * u
         r = 0.16 + 0.12 * np.sin(math.pi * (0.15 + 0.9 * v)) ** 2 + 0.04 * np.cos(3 * math.pi * v)
         return np.stack([r * np.cos(th), r * np.sin(th), height * v], -1) + centre
+
     return fn
 
 
-def teaser_meshes() -> dict[str, "object"]:
+def teaser_meshes() -> dict[str, object]:
     """Three objects standing on the plane z = 0: a sphere, a vase and a tilted-up torus (as trimesh meshes)."""
     return {
         "sphere": parametric_mesh(_sphere(np.array([-0.75, 0.1, 0.35]), 0.35), 96, 48, (4, 2)),
@@ -86,18 +93,33 @@ def teaser_scene(maps: dict[str, np.ndarray], res: tuple[int, int], spp: int, fo
         "type": "scene",
         "integrator": {"type": "path", "max_depth": 4},
         "sensor": {
-            "type": "perspective", "fov": 32, "fov_axis": "x",
+            "type": "perspective",
+            "fov": 32,
+            "fov_axis": "x",
             "to_world": mi.ScalarTransform4f().look_at(origin=[0.0, -4.2, 1.9], target=[0.0, 0.0, 0.32], up=[0, 0, 1]),
-            "film": {"type": "hdrfilm", "width": w, "height": h, "rfilter": {"type": "gaussian"}, "pixel_format": "rgb"},
+            "film": {
+                "type": "hdrfilm",
+                "width": w,
+                "height": h,
+                "rfilter": {"type": "gaussian"},
+                "pixel_format": "rgb",
+            },
             "sampler": {"type": "independent", "sample_count": spp},
         },
         "material": {**ndae_bsdf(maps, filter_type="bilinear"), "id": "material"},
         **shapes,
-        "ground": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([6.0, 6.0, 1.0]),
-                   "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.42, 0.40, 0.38]}}},
-        "key": {"type": "rectangle",
-                "to_world": mi.ScalarTransform4f().look_at(origin=[-2.0, -2.5, 4.0], target=[0, 0, 0], up=[0, 0, 1]).scale([1.6, 1.6, 1.0]),
-                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [6.0, 5.8, 5.5]}}},
+        "ground": {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f().scale([6.0, 6.0, 1.0]),
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.42, 0.40, 0.38]}},
+        },
+        "key": {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f()
+            .look_at(origin=[-2.0, -2.5, 4.0], target=[0, 0, 0], up=[0, 0, 1])
+            .scale([1.6, 1.6, 1.0]),
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [6.0, 5.8, 5.5]}},
+        },
         "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.25, 0.27, 0.30]}},
     }
 
@@ -111,9 +133,12 @@ class TeaserSequence:
         from .bsdf import register
 
         register()
-        blank = {"diffuse": np.full((size, size, 3), 0.5, np.float32), "specular": np.zeros((size, size, 3), np.float32),
-                 "roughness": np.full((size, size, 2), 0.5, np.float32),
-                 "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1))}
+        blank = {
+            "diffuse": np.full((size, size, 3), 0.5, np.float32),
+            "specular": np.zeros((size, size, 3), np.float32),
+            "roughness": np.full((size, size, 2), 0.5, np.float32),
+            "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1)),
+        }
         self._tmp = tempfile.TemporaryDirectory(prefix="ndae_teaser_")
         self.scene = mi.load_dict(teaser_scene(blank, res, spp, Path(self._tmp.name)))
         self.params = mi.traverse(self.scene)
@@ -122,10 +147,17 @@ class TeaserSequence:
     def render(self, maps: dict[str, np.ndarray], seed: int = 0) -> np.ndarray:
         import mitsuba as mi
 
-        channels = {"diffuse": maps["diffuse"], "specular": maps["specular"], "alpha_u": maps["roughness"][..., 0:1],
-                    "alpha_v": maps["roughness"][..., 1:2], "normal": maps["normal"]}
+        channels = {
+            "diffuse": maps["diffuse"],
+            "specular": maps["specular"],
+            "alpha_u": maps["roughness"][..., 0:1],
+            "alpha_v": maps["roughness"][..., 1:2],
+            "normal": maps["normal"],
+        }
         for name, a in channels.items():
-            self.params[f"{self.prefix}{name}.data"] = mi.TensorXf(np.ascontiguousarray(np.flipud(a.astype(np.float32))))
+            self.params[f"{self.prefix}{name}.data"] = mi.TensorXf(
+                np.ascontiguousarray(np.flipud(a.astype(np.float32)))
+            )
         self.params.update()
         return np.asarray(mi.render(self.scene, seed=seed), np.float32)[..., :3]
 

@@ -32,8 +32,11 @@ def pick_variant(requested: str | None = None, quiet: bool = False) -> str:
             return v
         except Exception as e:  # drjit raises when it finds no usable libLLVM
             if not quiet:
-                print(f"ndae: Mitsuba variant {v} unavailable ({str(e).splitlines()[0]}); "
-                      f"using the next one (install libllvm19 for llvm_ad_rgb)", file=sys.stderr)
+                print(
+                    f"ndae: Mitsuba variant {v} unavailable ({str(e).splitlines()[0]}); "
+                    f"using the next one (install libllvm19 for llvm_ad_rgb)",
+                    file=sys.stderr,
+                )
     raise ValueError("no usable Mitsuba variant (tried llvm_ad_rgb, scalar_rgb)")
 
 

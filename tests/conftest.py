@@ -50,8 +50,15 @@ def tiny_config():
     from ode.unet import UNetConfig
 
     return dataclasses.replace(
-        preset("rgb", "quick"), size=16, frames=12, unet=UNetConfig(channels=12, widths=(8, 16), attention=True),
-        phases=(PhaseConfig("global", 8, 3),), eval_every=4, checkpoint_every=4, features="random", lr=2e-3,
+        preset("rgb", "quick"),
+        size=16,
+        frames=12,
+        unet=UNetConfig(channels=12, widths=(8, 16), attention=True),
+        phases=(PhaseConfig("global", 8, 3),),
+        eval_every=4,
+        checkpoint_every=4,
+        features="random",
+        lr=2e-3,
     )
 
 
@@ -68,8 +75,15 @@ def trained_run(tmp_path_factory):
     imgs = [Image.fromarray(f) for f in frames]
     imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=50, loop=0)
     cfg = dataclasses.replace(
-        preset("rgb", "quick"), size=16, frames=12, unet=UNetConfig(channels=12, widths=(8, 16), attention=False),
-        phases=(PhaseConfig("global", 12, 3),), eval_every=12, checkpoint_every=12, features="random", lr=5e-3,
+        preset("rgb", "quick"),
+        size=16,
+        frames=12,
+        unet=UNetConfig(channels=12, widths=(8, 16), attention=False),
+        phases=(PhaseConfig("global", 12, 3),),
+        eval_every=12,
+        checkpoint_every=12,
+        features="random",
+        lr=5e-3,
     )
     train(gif, root / "run", cfg, progress=False)
     return root / "run", gif
@@ -84,10 +98,16 @@ def svbrdf_run(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("svbrdf")
     cfg = dataclasses.replace(
-        preset("svbrdf", "quick"), size=16, crop=8, crops=2, frames=10,
+        preset("svbrdf", "quick"),
+        size=16,
+        crop=8,
+        crops=2,
+        frames=10,
         unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
         phases=(PhaseConfig("init", 6, 2, lr=1e-2), PhaseConfig("local", 6, 3, fresh_optimizer=True, lr=2e-3)),
-        eval_every=6, checkpoint_every=6, features="random",
+        eval_every=6,
+        checkpoint_every=6,
+        features="random",
     )
     train(COPPER, root / "run", cfg, progress=False)
     return root / "run"

@@ -12,12 +12,12 @@ import dataclasses
 import io
 import json
 import pickle
-import struct
 import tempfile
 import time
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -29,11 +29,14 @@ EXEMPLAR = ROOT / "pipeline" / "data" / "rusting_steel.webp"
 
 # -- mutations shared by the byte and JSON targets --------------------------------------------------------------------
 
-json_scalar = st.one_of(st.none(), st.booleans(), st.integers(-2**40, 2**40), st.floats(allow_nan=True),
-                        st.text(max_size=12))
-json_value = st.recursive(json_scalar, lambda kids: st.one_of(st.lists(kids, max_size=4),
-                                                               st.dictionaries(st.text(max_size=8), kids, max_size=4)),
-                          max_leaves=8)
+json_scalar = st.one_of(
+    st.none(), st.booleans(), st.integers(-(2**40), 2**40), st.floats(allow_nan=True), st.text(max_size=12)
+)
+json_value = st.recursive(
+    json_scalar,
+    lambda kids: st.one_of(st.lists(kids, max_size=4), st.dictionaries(st.text(max_size=8), kids, max_size=4)),
+    max_leaves=8,
+)
 
 
 @st.composite
@@ -97,19 +100,29 @@ def mutated_json(draw, original: Any) -> str:
 
 # -- the real documents the mutations start from --------------------------------------------------------------------
 
+
 def real_config() -> dict:
     from ode.config import preset
 
-    return {**preset("rgb", "quick").to_dict(), "exemplar": "/x/steel.webp", "ndae_version": "0.1.0",
-            "exemplar_times": [0.0, 2.5, 5.0], "feature_net": {"features": "random-multiscale-v1"}}
+    return {
+        **preset("rgb", "quick").to_dict(),
+        "exemplar": "/x/steel.webp",
+        "ndae_version": "0.1.0",
+        "exemplar_times": [0.0, 2.5, 5.0],
+        "feature_net": {"features": "random-multiscale-v1"},
+    }
 
 
 def tiny_maps(size: int = 4) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     n = rng.standard_normal((size, size, 3))
-    return {"diffuse": rng.random((size, size, 3)), "specular": rng.random((size, size, 3)),
-            "roughness": rng.random((size, size, 2)), "height": rng.random((size, size)),
-            "normal": n / np.linalg.norm(n, axis=-1, keepdims=True)}
+    return {
+        "diffuse": rng.random((size, size, 3)),
+        "specular": rng.random((size, size, 3)),
+        "roughness": rng.random((size, size, 2)),
+        "height": rng.random((size, size)),
+        "normal": n / np.linalg.norm(n, axis=-1, keepdims=True),
+    }
 
 
 def real_export(folder: Path) -> dict:
@@ -118,15 +131,20 @@ def real_export(folder: Path) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     for i in range(2):
         write_frame(folder / frame_name(i), tiny_maps())
-    manifest = {"size": 4, "t_start": 0.0, "t_end": 10.0, "light_intensity": 2.0, "seed": 0,
-                "frames": [{"file": frame_name(i), "time": float(i)} for i in range(2)]}
+    manifest = {
+        "size": 4,
+        "t_start": 0.0,
+        "t_end": 10.0,
+        "light_intensity": 2.0,
+        "seed": 0,
+        "frames": [{"file": frame_name(i), "time": float(i)} for i in range(2)],
+    }
     write_manifest(folder, manifest)
     return json.loads((folder / "manifest.json").read_text())
 
 
 def real_checkpoint() -> tuple[bytes, Any]:
     """A tiny RGB run's checkpoint bytes and the structure they are read into."""
-    import io
 
     from ode.checkpoint import save_checkpoint
     from ode.config import PhaseConfig, preset
@@ -135,8 +153,12 @@ def real_checkpoint() -> tuple[bytes, Any]:
     from ode.train import make_optimizer, state_template
     from ode.unet import UNetConfig
 
-    cfg = dataclasses.replace(preset("rgb", "quick"), size=8, unet=UNetConfig(channels=4, widths=(4, 8), attention=False),
-                              phases=(PhaseConfig("global", 2, 1),))
+    cfg = dataclasses.replace(
+        preset("rgb", "quick"),
+        size=8,
+        unet=UNetConfig(channels=4, widths=(4, 8), attention=False),
+        phases=(PhaseConfig("global", 2, 1),),
+    )
     like = state_template(make_variant(cfg, random_multiscale(0)), cfg, make_optimizer(cfg.lr))
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "checkpoint.ndae"
@@ -165,6 +187,7 @@ def _pickle_global(module: str, name: str, args: tuple, opcode: str) -> bytes:
 
 # -- the targets -----------------------------------------------------------------------------------------------------
 
+
 @dataclasses.dataclass
 class Fixtures:
     workdir: Path
@@ -179,7 +202,6 @@ class Fixtures:
 
 
 def make_fixtures(workdir: Path) -> Fixtures:
-    import io
     import sys
 
     sys.path.insert(0, str(Path(__file__).parent))
@@ -189,9 +211,17 @@ def make_fixtures(workdir: Path) -> Fixtures:
     manifest = real_export(workdir / "export")
     ckpt, like = real_checkpoint()
     write_zip(workdir / "w.pth", {"a": np.arange(6, dtype=np.float32).reshape(2, 3), "b": np.ones(3, np.float32)})
-    return Fixtures(workdir, real_config(), workdir / "export", manifest, ckpt, like,
-                    (workdir / "export" / "frame_0000.exr").read_bytes(), EXEMPLAR.read_bytes(),
-                    (workdir / "w.pth").read_bytes())
+    return Fixtures(
+        workdir,
+        real_config(),
+        workdir / "export",
+        manifest,
+        ckpt,
+        like,
+        (workdir / "export" / "frame_0000.exr").read_bytes(),
+        EXEMPLAR.read_bytes(),
+        (workdir / "w.pth").read_bytes(),
+    )
 
 
 def _fresh(fx: Fixtures) -> Path:
@@ -210,8 +240,12 @@ def frame_folder(draw) -> list[tuple[str, Any]]:
         seed = draw(st.integers(0, 2**16))
         files.append((f"f{i:02d}.{draw(st.sampled_from(['png', 'png', 'jpg', 'tif']))}", (mode, ww, hh, seed)))
     if draw(st.booleans()):
-        stamps = draw(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 5),
-                                         st.text(max_size=5)), max_size=6))
+        stamps = draw(
+            st.lists(
+                st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 5), st.text(max_size=5)),
+                max_size=6,
+            )
+        )
         files.append(("timestamps.txt", "\n".join(map(str, stamps))))
     if draw(st.integers(0, 4)) == 0:
         files.append(("notes.bin", draw(st.binary(max_size=32))))
@@ -345,11 +379,23 @@ def target_pickle(fx: Fixtures) -> Callable:
     GLOBAL, STACK_GLOBAL or INST: only the allowed globals may resolve, and nothing else may run."""
     from ode.torch_weights import load_state_dict
 
-    names = [("tests.fuzzing", "tripwire"), ("fuzzing", "tripwire"), ("os", "system"), ("builtins", "eval"),
-             ("builtins", "getattr"), ("subprocess", "Popen"), ("collections", "OrderedDict"),
-             ("torch._utils", "_rebuild_tensor_v2"), ("torch._utils", "_rebuild_parameter"), ("torch", "FloatStorage")]
-    crafted = st.tuples(st.sampled_from(names), st.lists(json_scalar, max_size=4).map(tuple),
-                        st.sampled_from(["GLOBAL", "STACK_GLOBAL", "INST"])).map(lambda t: _pickle_global(t[0][0], t[0][1], t[1], t[2]))
+    names = [
+        ("tests.fuzzing", "tripwire"),
+        ("fuzzing", "tripwire"),
+        ("os", "system"),
+        ("builtins", "eval"),
+        ("builtins", "getattr"),
+        ("subprocess", "Popen"),
+        ("collections", "OrderedDict"),
+        ("torch._utils", "_rebuild_tensor_v2"),
+        ("torch._utils", "_rebuild_parameter"),
+        ("torch", "FloatStorage"),
+    ]
+    crafted = st.tuples(
+        st.sampled_from(names),
+        st.lists(json_scalar, max_size=4).map(tuple),
+        st.sampled_from(["GLOBAL", "STACK_GLOBAL", "INST"]),
+    ).map(lambda t: _pickle_global(t[0][0], t[0][1], t[1], t[2]))
     case = st.one_of(mutated_bytes(fx.torch_zip).map(lambda b: ("file", b)), crafted.map(lambda b: ("pickle", b)))
 
     def check(c) -> None:
@@ -371,8 +417,12 @@ def target_pickle(fx: Fixtures) -> Callable:
 
 
 TARGETS: dict[str, Callable[[Fixtures], tuple]] = {
-    "exemplar": target_exemplar, "config": target_config, "manifest": target_manifest,
-    "checkpoint": target_checkpoint, "exr": target_exr, "pickle": target_pickle,
+    "exemplar": target_exemplar,
+    "config": target_config,
+    "manifest": target_manifest,
+    "checkpoint": target_checkpoint,
+    "exr": target_exr,
+    "pickle": target_pickle,
 }
 
 
@@ -386,8 +436,14 @@ def run_target(name: str, fx: Fixtures, examples: int, deadline_ms: int = 5000, 
         count[0] += 1
         check(c)
 
-    test = settings(max_examples=examples, deadline=deadline_ms, database=None, derandomize=seed is not None,
-                    suppress_health_check=list(HealthCheck), print_blob=True)(given(strategy)(counted))
+    test = settings(
+        max_examples=examples,
+        deadline=deadline_ms,
+        database=None,
+        derandomize=seed is not None,
+        suppress_health_check=list(HealthCheck),
+        print_blob=True,
+    )(given(strategy)(counted))
     tic = time.perf_counter()
     test()
     return {"target": name, "cases": count[0], "seconds": round(time.perf_counter() - tic, 2)}

@@ -6,12 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import RUSTING_STEEL
 from PIL import Image
 
 from metrics import non_straightness, realism
 from pipeline.cli import main
-
-from conftest import RUSTING_STEEL
 
 
 def identity(x):
@@ -44,8 +43,16 @@ def _fake_framewise_run(folder, frames, times):
     from export.media import write_png_sequence
 
     write_png_sequence(frames, [folder / "frames" / f"frame_{i:04d}.png" for i in range(len(frames))])
-    (folder / "config.json").write_text(json.dumps({"kind": "framewise", "size": frames.shape[1], "frames": len(frames),
-                                                    "exemplar_times": [float(t) for t in times]}))
+    (folder / "config.json").write_text(
+        json.dumps(
+            {
+                "kind": "framewise",
+                "size": frames.shape[1],
+                "frames": len(frames),
+                "exemplar_times": [float(t) for t in times],
+            }
+        )
+    )
 
 
 def test_evaluate_penalises_a_sequence_shuffled_in_time(tmp_path, capsys):
@@ -58,8 +65,22 @@ def test_evaluate_penalises_a_sequence_shuffled_in_time(tmp_path, capsys):
     _fake_framewise_run(tmp_path / "ordered", ex.frames, ex.times)
     _fake_framewise_run(tmp_path / "shuffled", ex.frames[order], ex.times)
     out = tmp_path / "metrics.json"
-    assert main(["evaluate", str(tmp_path / "ordered"), str(tmp_path / "shuffled"), "--exemplar", str(RUSTING_STEEL),
-                 "--out", str(out), "--features", "random"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(tmp_path / "ordered"),
+                str(tmp_path / "shuffled"),
+                "--exemplar",
+                str(RUSTING_STEEL),
+                "--out",
+                str(out),
+                "--features",
+                "random",
+            ]
+        )
+        == 0
+    )
     m = json.loads(out.read_text())
     ordered, shuffled, exemplar = m["rows"]
     assert m["feature_net"]["features"] == "random-multiscale-v1" and m["seed"] == 0
@@ -114,13 +135,33 @@ def test_synthetic_processes_change_the_right_way(name):
 def test_framewise_baseline_and_evaluating_it_with_an_ode_run(trained_run, tmp_path):
     run, gif = trained_run
     base = tmp_path / "framewise"
-    assert main(["baseline", "framewise", str(gif), "--out", str(base), "--size", "16", "--frames", "4",
-                 "--iters", "30", "--features", "random"]) == 0
+    assert (
+        main(
+            [
+                "baseline",
+                "framewise",
+                str(gif),
+                "--out",
+                str(base),
+                "--size",
+                "16",
+                "--frames",
+                "4",
+                "--iters",
+                "30",
+                "--features",
+                "random",
+            ]
+        )
+        == 0
+    )
     cfg = json.loads((base / "config.json").read_text())
     assert cfg["kind"] == "framewise" and cfg["frames"] == 4 and len(list((base / "frames").glob("*.png"))) == 4
     assert cfg["final_losses"][0] < 5.0
     out = tmp_path / "m.json"
-    assert main(["evaluate", str(run), str(base), "--exemplar", str(gif), "--out", str(out), "--features", "random"]) == 0
+    assert (
+        main(["evaluate", str(run), str(base), "--exemplar", str(gif), "--out", str(out), "--features", "random"]) == 0
+    )
     rows = json.loads(out.read_text())["rows"]
     assert [r["kind"] for r in rows] == ["rgb", "framewise", "exemplar"]
     assert all(np.isfinite(r["non_straightness"]) for r in rows)
@@ -130,13 +171,43 @@ def test_evaluate_svbrdf_with_relit_ground_truth(svbrdf_run, tmp_path):
     gt = tmp_path / "gt"
     assert main(["synth", "patina", "--out", str(gt), "--size", "16", "--frames", "5"]) == 0
     out = tmp_path / "m.json"
-    assert main(["evaluate", str(svbrdf_run), "--exemplar", str(gt / "exemplar"), "--relit-gt", str(gt / "relit"),
-                 "--out", str(out), "--features", "random"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(svbrdf_run),
+                "--exemplar",
+                str(gt / "exemplar"),
+                "--relit-gt",
+                str(gt / "relit"),
+                "--out",
+                str(out),
+                "--features",
+                "random",
+            ]
+        )
+        == 0
+    )
     row = json.loads(out.read_text())["rows"][0]
     assert row["kind"] == "svbrdf" and set(row["novel_per_light"]) == {"top", "left", "bottom-right"}
     assert np.isfinite(row["gram_novel"]) and row["swd_novel"] > 0
     import shutil
 
     shutil.rmtree(gt / "relit" / "left")
-    assert main(["evaluate", str(svbrdf_run), "--exemplar", str(gt / "exemplar"), "--relit-gt", str(gt / "relit"),
-                 "--out", str(out), "--features", "random"]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                str(svbrdf_run),
+                "--exemplar",
+                str(gt / "exemplar"),
+                "--relit-gt",
+                str(gt / "relit"),
+                "--out",
+                str(out),
+                "--features",
+                "random",
+            ]
+        )
+        == 2
+    )

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import RUSTING_STEEL, growing_spots
 from PIL import Image
 
-from conftest import RUSTING_STEEL, growing_spots
 from ode.exemplar import ExemplarError, load_exemplar, resample_indices
 
 

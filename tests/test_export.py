@@ -21,8 +21,25 @@ def _read_exr_independently(path):
 @pytest.fixture(scope="module")
 def exported(svbrdf_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("export") / "exr"
-    assert main(["export", str(svbrdf_run), "--out", str(out), "--frames", "4", "--size", "16", "--seed", "2",
-                 "--png", "16"]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(svbrdf_run),
+                "--out",
+                str(out),
+                "--frames",
+                "4",
+                "--size",
+                "16",
+                "--seed",
+                "2",
+                "--png",
+                "16",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -43,7 +60,10 @@ def test_exr_channels_sizes_ranges_and_manifest(exported, svbrdf_run, tmp_path):
     n = np.stack([ch["normal.X"], ch["normal.Y"], ch["normal.Z"]], -1)
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-5)
     # the manifest's times are those of `ndae sample` with the same options, and the maps are exactly its maps
-    assert main(["sample", str(svbrdf_run), "--out", str(tmp_path / "s"), "--frames", "4", "--size", "16", "--seed", "2"]) == 0
+    assert (
+        main(["sample", str(svbrdf_run), "--out", str(tmp_path / "s"), "--frames", "4", "--size", "16", "--seed", "2"])
+        == 0
+    )
     times = json.loads((tmp_path / "s" / "sample.json").read_text())["times"]
     assert [fr["time"] for fr in m["frames"]] == pytest.approx(times)
     maps, _ = sample_maps(load_run(svbrdf_run), 16, np.asarray(times, np.float32), seed=2)
@@ -61,7 +81,10 @@ def test_exr_channels_sizes_ranges_and_manifest(exported, svbrdf_run, tmp_path):
 
 def test_half_export_round_trips_within_half_precision(svbrdf_run, exported, tmp_path):
     out = tmp_path / "half"
-    assert main(["export", str(svbrdf_run), "--out", str(out), "--frames", "4", "--size", "16", "--seed", "2", "--half"]) == 0
+    assert (
+        main(["export", str(svbrdf_run), "--out", str(out), "--frames", "4", "--size", "16", "--seed", "2", "--half"])
+        == 0
+    )
     assert _read_exr_independently(out / "frame_0001.exr")["diffuse.G"].dtype == np.float16
     full, half = read_frame(exported / "frame_0001.exr"), read_frame(out / "frame_0001.exr")
     for k in full:
@@ -109,8 +132,24 @@ def test_mitsuba_relight_matches_jax_relight(svbrdf_run, tmp_path, variant):
         pytest.skip(str(e))
     common = ["--frames", "2", "--size", "16", "--seed", "1", "--light", "top", "left", "bottom-right", "0.2,0.3"]
     assert main(["relight", str(svbrdf_run), "--out", str(tmp_path / "j")] + common) == 0
-    assert main(["relight", str(svbrdf_run), "--out", str(tmp_path / "m"), "--renderer", "mitsuba", "--variant", variant,
-                 "--spp", "16"] + common) == 0
+    assert (
+        main(
+            [
+                "relight",
+                str(svbrdf_run),
+                "--out",
+                str(tmp_path / "m"),
+                "--renderer",
+                "mitsuba",
+                "--variant",
+                variant,
+                "--spp",
+                "16",
+            ]
+            + common
+        )
+        == 0
+    )
     info = json.loads((tmp_path / "m" / "relight.json").read_text())
     assert info["variant"] == variant and (tmp_path / "m" / "exr" / "manifest.json").exists()
     for light in ("top", "left", "bottom-right", "x+0.200_y+0.300"):
@@ -120,23 +159,64 @@ def test_mitsuba_relight_matches_jax_relight(svbrdf_run, tmp_path, variant):
             rel = np.abs(a - b) / np.maximum(b, 8.0)
             # pixel-centre (JAX) vs 16 jittered samples over the pixel (Mitsuba): equal up to the pixel footprint,
             # which matters only at the near-mirror pixels of this barely trained run
-            assert np.median(rel) < 0.01 and np.quantile(rel, 0.9) < 0.05 and np.mean(rel) < 0.1, \
-                (light, i, np.median(rel), np.quantile(rel, 0.9), np.mean(rel))
+            assert np.median(rel) < 0.01 and np.quantile(rel, 0.9) < 0.05 and np.mean(rel) < 0.1, (
+                light,
+                i,
+                np.median(rel),
+                np.quantile(rel, 0.9),
+                np.mean(rel),
+            )
 
 
 def test_render_teaser_and_flash_scenes(exported, tmp_path):
     from export.media import read_video_frames
 
     out = tmp_path / "teaser.mp4"
-    assert main(["render", str(exported), "--scene", "teaser", "--out", str(out), "--res", "48x32", "--spp", "4",
-                 "--frames", "3", "--variant", "llvm_ad_rgb"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(exported),
+                "--scene",
+                "teaser",
+                "--out",
+                str(out),
+                "--res",
+                "48x32",
+                "--spp",
+                "4",
+                "--frames",
+                "3",
+                "--variant",
+                "llvm_ad_rgb",
+            ]
+        )
+        == 0
+    )
     frames = read_video_frames(out)
     assert frames.shape[0] == 3 and frames.shape[1:3] == (32, 48)
     assert out.with_suffix(".gif").exists() and (tmp_path / "teaser_triptych.png").exists()
     info = json.loads(out.with_suffix(".json").read_text())
     assert info["frames"] == 3 and info["times"][0] < info["times"][-1]
     flash = tmp_path / "flash.mp4"
-    assert main(["render", str(exported), "--scene", "flash", "--out", str(flash), "--variant", "scalar_rgb",
-                 "--spp", "1", "--res", "8x8"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(exported),
+                "--scene",
+                "flash",
+                "--out",
+                str(flash),
+                "--variant",
+                "scalar_rgb",
+                "--spp",
+                "1",
+                "--res",
+                "8x8",
+            ]
+        )
+        == 0
+    )
     assert read_video_frames(flash).shape[0] == 4
     assert main(["render", str(exported), "--scene", "flash", "--out", str(tmp_path / "x.mp4"), "--res", "8x6"]) == 2

@@ -11,18 +11,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import RUSTING_STEEL
+from torch_format import write_legacy, write_zip
+
 from ode import features as F
 from ode.torch_weights import UnsafePickleError, load_state_dict
-from torch_format import write_legacy, write_zip
 
 
 def _small_sd():
     rng = np.random.default_rng(0)
-    return {"features.0.weight": rng.standard_normal((4, 3, 3, 3)).astype(np.float32),
-            "features.0.bias": rng.standard_normal(4).astype(np.float32),
-            "transposed": rng.standard_normal((3, 5)).astype(np.float32).T}
+    return {
+        "features.0.weight": rng.standard_normal((4, 3, 3, 3)).astype(np.float32),
+        "features.0.bias": rng.standard_normal(4).astype(np.float32),
+        "transposed": rng.standard_normal((3, 5)).astype(np.float32).T,
+    }
 
 
 @pytest.mark.parametrize("writer", [write_zip, write_legacy])
@@ -56,7 +58,9 @@ def _vgg_sd():
     convs = [c for c in F._VGG19_CFG if c != "P"]
     rng = np.random.default_rng(0)
     for idx, cout in zip(F._VGG19_TORCH_INDICES, convs):
-        sd[f"features.{idx}.weight"] = (rng.standard_normal((cout, cin, 3, 3)) * np.sqrt(2 / (9 * cin))).astype(np.float32)
+        sd[f"features.{idx}.weight"] = (rng.standard_normal((cout, cin, 3, 3)) * np.sqrt(2 / (9 * cin))).astype(
+            np.float32
+        )
         sd[f"features.{idx}.bias"] = np.zeros(cout, np.float32)
         cin = cout
     return sd
@@ -157,7 +161,11 @@ def test_fallback_features_synthesise_texture_structure():
         x, st, loss = step(x, st, jax.random.PRNGKey(i))
         first = float(loss) if first is None else first
     out = np.asarray(x)
-    lt, lo, ln = _correlation_length(np.asarray(target)), _correlation_length(out), _correlation_length(np.asarray(jax.random.uniform(jax.random.PRNGKey(0), (size, size, 3))))
+    lt, lo, ln = (
+        _correlation_length(np.asarray(target)),
+        _correlation_length(out),
+        _correlation_length(np.asarray(jax.random.uniform(jax.random.PRNGKey(0), (size, size, 3)))),
+    )
     assert float(loss) < first / 20
     assert ln <= 1.0 and lt >= 2.0
     assert lt / 2 <= lo <= lt * 2, (lt, lo)

@@ -5,12 +5,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import RUSTING_STEEL
 
 from metrics.figures import (
-    change, colour_path, colour_stats, figures, gradient_energy, patch_score, structure, time_order,
+    change,
+    colour_path,
+    colour_stats,
+    figures,
+    gradient_energy,
+    patch_score,
+    structure,
+    time_order,
 )
-
-from conftest import RUSTING_STEEL
 
 
 @pytest.fixture(scope="module")

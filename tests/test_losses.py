@@ -42,7 +42,9 @@ def test_gram_values():
     f = jnp.array([[1.0, 0.0], [0.0, 2.0]]).reshape(1, 2, 2)
     np.testing.assert_allclose(gram(f), [[0.5, 0.0], [0.0, 2.0]])
     assert float(gram_loss([f], [f])) == 0.0
-    np.testing.assert_allclose(gram_loss([f], [2 * f]), np.mean(np.square(3 * np.array([[0.5, 0], [0, 2.0]]))), rtol=1e-6)
+    np.testing.assert_allclose(
+        gram_loss([f], [2 * f]), np.mean(np.square(3 * np.array([[0.5, 0], [0, 2.0]]))), rtol=1e-6
+    )
 
 
 def test_penalties():

@@ -32,7 +32,9 @@ def _random_maps(size, seed=0):
     return {
         "diffuse": rng.uniform(0.05, 0.6, (size, size, 3)).astype(np.float32),
         "specular": rng.uniform(0.1, 0.9, (size, size, 3)).astype(np.float32),
-        "roughness": np.stack([rng.uniform(0.08, 0.3, (size, size)), rng.uniform(0.4, 0.8, (size, size))], -1).astype(np.float32),
+        "roughness": np.stack([rng.uniform(0.08, 0.3, (size, size)), rng.uniform(0.4, 0.8, (size, size))], -1).astype(
+            np.float32
+        ),
         "normal": np.asarray(renderer.height_to_normal(jnp.asarray(height))),
     }
 
@@ -40,12 +42,18 @@ def _random_maps(size, seed=0):
 def _reference(maps, light, offsets=((0.5, 0.5),)):
     """renderer/'s linear render, averaged over sub-pixel positions (pixel centre by default)."""
     size = maps["diffuse"].shape[0]
-    m = renderer.SvbrdfMaps(*(jnp.asarray(maps[k]) for k in ("diffuse", "specular", "roughness")), jnp.zeros((size, size)))
+    m = renderer.SvbrdfMaps(
+        *(jnp.asarray(maps[k]) for k in ("diffuse", "specular", "roughness")), jnp.zeros((size, size))
+    )
     r, c = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
     out = 0.0
     for dy, dx in offsets:
-        pts = renderer.pixel_points(size, jnp.asarray(r + dy - 0.5, jnp.float32), jnp.asarray(c + dx - 0.5, jnp.float32))
-        out = out + np.asarray(renderer.shade(m, jnp.asarray(maps["normal"]), pts, jnp.asarray(light, jnp.float32), INTENSITY))
+        pts = renderer.pixel_points(
+            size, jnp.asarray(r + dy - 0.5, jnp.float32), jnp.asarray(c + dx - 0.5, jnp.float32)
+        )
+        out = out + np.asarray(
+            renderer.shade(m, jnp.asarray(maps["normal"]), pts, jnp.asarray(light, jnp.float32), INTENSITY)
+        )
     return out / len(offsets)
 
 
@@ -138,12 +146,23 @@ def test_plugin_brdf_matches_renderer_at_random_directions(variant, n, monkeypat
 
     wi, wo = dirs(), dirs()
     kd, ks, au, av = [0.3, 0.2, 0.1], [0.5, 0.6, 0.7], 0.15, 0.45
-    params = {"diffuse": {"type": "rgb", "value": kd}, "specular": {"type": "rgb", "value": ks}, "alpha_u": au, "alpha_v": av}
+    params = {
+        "diffuse": {"type": "rgb", "value": kd},
+        "specular": {"type": "rgb", "value": ks},
+        "alpha_u": au,
+        "alpha_v": av,
+    }
     ours = _plugin_eval(params, wi, wo)
 
     def ref():
-        f = renderer.cook_torrance(jnp.asarray(wo), jnp.asarray(wi), jnp.broadcast_to(jnp.asarray(kd), (n, 3)),
-                                   jnp.broadcast_to(jnp.asarray(ks), (n, 3)), au, av)
+        f = renderer.cook_torrance(
+            jnp.asarray(wo),
+            jnp.asarray(wi),
+            jnp.broadcast_to(jnp.asarray(kd), (n, 3)),
+            jnp.broadcast_to(jnp.asarray(ks), (n, 3)),
+            au,
+            av,
+        )
         return np.asarray(f) * wo[:, 2:3]
 
     assert _rel(ours, ref()).max() < 1e-3
@@ -167,8 +186,12 @@ def _chi2(name, params, wi):
 def test_sampling_passes_mitsubas_chi2_test(alpha, wi):
     _variant_or_skip("llvm_ad_rgb")
     scenes.bsdf.register()
-    params = {"diffuse": {"type": "rgb", "value": [0.3, 0.25, 0.2]}, "specular": {"type": "rgb", "value": [0.6, 0.6, 0.6]},
-              "alpha_u": alpha[0], "alpha_v": alpha[1]}
+    params = {
+        "diffuse": {"type": "rgb", "value": [0.3, 0.25, 0.2]},
+        "specular": {"type": "rgb", "value": [0.6, 0.6, 0.6]},
+        "alpha_u": alpha[0],
+        "alpha_v": alpha[1],
+    }
     assert _chi2("ndae", params, wi)
 
 
@@ -176,8 +199,13 @@ def test_sampling_with_a_mapped_normal_passes_chi2():
     _variant_or_skip("llvm_ad_rgb")
     scenes.bsdf.register()
     n = np.array([0.3, -0.2, 0.93]) / np.linalg.norm([0.3, -0.2, 0.93])
-    params = {"diffuse": {"type": "rgb", "value": [0.4, 0.4, 0.4]}, "specular": {"type": "rgb", "value": [0.5, 0.5, 0.5]},
-              "alpha_u": 0.25, "alpha_v": 0.4, "normal": {"type": "rgb", "value": n.tolist()}}
+    params = {
+        "diffuse": {"type": "rgb", "value": [0.4, 0.4, 0.4]},
+        "specular": {"type": "rgb", "value": [0.5, 0.5, 0.5]},
+        "alpha_u": 0.25,
+        "alpha_v": 0.4,
+        "normal": {"type": "rgb", "value": n.tolist()},
+    }
     assert _chi2("ndae", params, (0.2, 0.1, 0.97))
 
 
@@ -194,8 +222,12 @@ def test_chi2_rejects_a_wrong_pdf(tmp_path, monkeypatch):
             return p + 0.5 * (dr.maximum(wo_m.z, 0.0) - dr.square(dr.maximum(wo_m.z, 0.0))) / dr.pi
 
     mi.register_bsdf("ndae_wrong_pdf", lambda props: WrongPdf(props))
-    params = {"diffuse": {"type": "rgb", "value": [0.5, 0.5, 0.5]}, "specular": {"type": "rgb", "value": [0.2, 0.2, 0.2]},
-              "alpha_u": 0.3, "alpha_v": 0.3}
+    params = {
+        "diffuse": {"type": "rgb", "value": [0.5, 0.5, 0.5]},
+        "specular": {"type": "rgb", "value": [0.2, 0.2, 0.2]},
+        "alpha_u": 0.3,
+        "alpha_v": 0.3,
+    }
     assert not _chi2("ndae_wrong_pdf", params, (0, 0, 1))
     assert "pdf" in (tmp_path / "chi2_data.py").read_text()  # the dump landed in the temporary folder
 

@@ -14,7 +14,8 @@ import renderer as r
 
 def _maps(h, w, diffuse=0.5, specular=0.04, au=0.3, av=0.3, height=None):
     return r.SvbrdfMaps(
-        jnp.full((h, w, 3), diffuse, jnp.float32), jnp.full((h, w, 3), specular, jnp.float32),
+        jnp.full((h, w, 3), diffuse, jnp.float32),
+        jnp.full((h, w, 3), specular, jnp.float32),
         jnp.stack([jnp.full((h, w), au), jnp.full((h, w), av)], -1).astype(jnp.float32),
         jnp.zeros((h, w), jnp.float32) if height is None else height,
     )
@@ -103,7 +104,9 @@ def test_equal_roughness_is_the_isotropic_model():
     c, s = math.cos(1.1), math.sin(1.1)
     rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     ones = jnp.ones((200, 3)) * 0.5
-    f = lambda x, y: np.asarray(r.cook_torrance(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), ones, ones, a, a))
+    f = lambda x, y: np.asarray(
+        r.cook_torrance(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), ones, ones, a, a)
+    )
     np.testing.assert_allclose(f(wi @ rot.T, wo @ rot.T), f(wi, wo), rtol=1e-4)
 
 
@@ -111,8 +114,13 @@ def test_lambertian_pixel_under_colocated_light():
     """Specular 0 and the light at the camera: F = 0 exactly (h = wi), so a pixel is albedo/pi * cos_i * I / d^2;
     at the centre pixel of an odd-sized frame (directly under the light) that is albedo/pi * I / d^2 with d = 1."""
     size, albedo, intensity = 9, 0.6, 2.5
-    img = r.shade(_maps(size, size, diffuse=albedo, specular=0.0), jnp.zeros((size, size, 3)).at[..., 2].set(1.0),
-                  r.frame_points(size), jnp.zeros(2), intensity)
+    img = r.shade(
+        _maps(size, size, diffuse=albedo, specular=0.0),
+        jnp.zeros((size, size, 3)).at[..., 2].set(1.0),
+        r.frame_points(size),
+        jnp.zeros(2),
+        intensity,
+    )
     p = np.asarray(r.frame_points(size))
     d2 = p[..., 0] ** 2 + p[..., 1] ** 2 + 1.0
     expected = albedo / np.pi * intensity * (1 / np.sqrt(d2)) / d2
@@ -122,8 +130,9 @@ def test_lambertian_pixel_under_colocated_light():
 
 def test_tonemap_is_clipped_gamma():
     x = jnp.array([-1.0, 0.0, 0.25, 1.0, 4.0])
-    np.testing.assert_allclose(np.asarray(r.tonemap(x)),
-                               [1e-6 ** (1 / 2.2), 1e-6 ** (1 / 2.2), 0.25 ** (1 / 2.2), 1.0, 1.0], rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(r.tonemap(x)), [1e-6 ** (1 / 2.2), 1e-6 ** (1 / 2.2), 0.25 ** (1 / 2.2), 1.0, 1.0], rtol=1e-5
+    )
 
 
 def test_pixel_centres_and_crops():
@@ -177,8 +186,10 @@ def test_render_gradients_match_finite_differences():
     rng = np.random.default_rng(3)
     size = 6
     base = r.SvbrdfMaps(
-        jnp.asarray(rng.uniform(0.1, 0.9, (size, size, 3))), jnp.asarray(rng.uniform(0.05, 0.9, (size, size, 3))),
-        jnp.asarray(rng.uniform(0.15, 0.8, (size, size, 2))), jnp.asarray(rng.normal(0, 0.3, (size, size))),
+        jnp.asarray(rng.uniform(0.1, 0.9, (size, size, 3))),
+        jnp.asarray(rng.uniform(0.05, 0.9, (size, size, 3))),
+        jnp.asarray(rng.uniform(0.15, 0.8, (size, size, 2))),
+        jnp.asarray(rng.normal(0, 0.3, (size, size))),
     )
     w = jnp.asarray(rng.normal(size=(size, size, 3)))
 
@@ -198,6 +209,9 @@ def test_render_gradients_match_finite_differences():
                 plus = base64._replace(**{base64._fields[field]: jnp.asarray(leaf + bump)})
                 minus = base64._replace(**{base64._fields[field]: jnp.asarray(leaf - bump)})
                 fd = (objective(plus, 0.1) - objective(minus, 0.1)) / (2 * eps)
-                assert float(grads[field][idx]) == pytest.approx(float(fd), rel=1e-4, abs=1e-8), (base64._fields[field], idx)
+                assert float(grads[field][idx]) == pytest.approx(float(fd), rel=1e-4, abs=1e-8), (
+                    base64._fields[field],
+                    idx,
+                )
         fd_i = (objective(base64, 0.1 + eps) - objective(base64, 0.1 - eps)) / (2 * eps)
         assert float(g_i) == pytest.approx(float(fd_i), rel=1e-6)

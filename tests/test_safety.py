@@ -97,77 +97,148 @@ def _damaged_export(tmp: Path) -> Path:
 
 # Each case builds its input in tmp and returns (argv, a piece the one-line message must contain).
 CASES = {
-    "train: missing exemplar": lambda t, r, g: (["train", t / "nope.webp", "--out", t / "o"], "nope.webp: no such file"),
-    "train: truncated GIF": lambda t, r, g: ((t / "bad.gif").write_bytes(g.read_bytes()[:60]) and
-                                             ["train", t / "bad.gif", "--out", t / "o"], "bad.gif"),
-    "train: one frame": lambda t, r, g: (Image.new("RGB", (16, 16)).save(t / "one.png") or
-                                         ["train", t / "one.png", "--out", t / "o"], "at least 2"),
-    "train: folder without frames": lambda t, r, g: ((t / "e").mkdir() or (t / "e" / "a.txt").write_text("x") and
-                                                     ["train", t / "e", "--out", t / "o"], "no PNG/JPG/EXR frames"),
-    "train: mixed frame sizes": lambda t, r, g: (["train", _frames_folder(t, sizes=[(16, 16), (16, 16), (8, 16)]),
-                                                  "--out", t / "o"], "differs from the first frame"),
-    "train: NaN timestamp": lambda t, r, g: (["train", _frames_folder(t, stamps="0\nnan\n2"), "--out", t / "o"],
-                                             "must be finite numbers (found nan)"),
-    "train: infinite timestamp": lambda t, r, g: (["train", _frames_folder(t, stamps="0\n1\ninf"), "--out", t / "o"],
-                                                  "must be finite numbers (found inf)"),
-    "train: decreasing timestamps": lambda t, r, g: (["train", _frames_folder(t, stamps="0\n2\n1"), "--out", t / "o"],
-                                                     "increase strictly"),
-    "train: text timestamps": lambda t, r, g: (["train", _frames_folder(t, stamps="0\none\n2"), "--out", t / "o"],
-                                               "one number per line"),
-    "train: --out is a file": lambda t, r, g: ((t / "f.txt").write_text("mine") and
-                                               ["train", g, "--out", t / "f.txt"], "is a file"),
-    "train: --out holds other files": lambda t, r, g: ((t / "o").mkdir() or (t / "o" / "notes.txt").write_text("mine")
-                                                       and ["train", g, "--out", t / "o"], "holds no ndae run"),
+    "train: missing exemplar": lambda t, r, g: (
+        ["train", t / "nope.webp", "--out", t / "o"],
+        "nope.webp: no such file",
+    ),
+    "train: truncated GIF": lambda t, r, g: (
+        (t / "bad.gif").write_bytes(g.read_bytes()[:60]) and ["train", t / "bad.gif", "--out", t / "o"],
+        "bad.gif",
+    ),
+    "train: one frame": lambda t, r, g: (
+        Image.new("RGB", (16, 16)).save(t / "one.png") or ["train", t / "one.png", "--out", t / "o"],
+        "at least 2",
+    ),
+    "train: folder without frames": lambda t, r, g: (
+        (t / "e").mkdir() or (t / "e" / "a.txt").write_text("x") and ["train", t / "e", "--out", t / "o"],
+        "no PNG/JPG/EXR frames",
+    ),
+    "train: mixed frame sizes": lambda t, r, g: (
+        ["train", _frames_folder(t, sizes=[(16, 16), (16, 16), (8, 16)]), "--out", t / "o"],
+        "differs from the first frame",
+    ),
+    "train: NaN timestamp": lambda t, r, g: (
+        ["train", _frames_folder(t, stamps="0\nnan\n2"), "--out", t / "o"],
+        "must be finite numbers (found nan)",
+    ),
+    "train: infinite timestamp": lambda t, r, g: (
+        ["train", _frames_folder(t, stamps="0\n1\ninf"), "--out", t / "o"],
+        "must be finite numbers (found inf)",
+    ),
+    "train: decreasing timestamps": lambda t, r, g: (
+        ["train", _frames_folder(t, stamps="0\n2\n1"), "--out", t / "o"],
+        "increase strictly",
+    ),
+    "train: text timestamps": lambda t, r, g: (
+        ["train", _frames_folder(t, stamps="0\none\n2"), "--out", t / "o"],
+        "one number per line",
+    ),
+    "train: --out is a file": lambda t, r, g: (
+        (t / "f.txt").write_text("mine") and ["train", g, "--out", t / "f.txt"],
+        "is a file",
+    ),
+    "train: --out holds other files": lambda t, r, g: (
+        (t / "o").mkdir() or (t / "o" / "notes.txt").write_text("mine") and ["train", g, "--out", t / "o"],
+        "holds no ndae run",
+    ),
     "train: negative seed": lambda t, r, g: (["train", g, "--out", t / "o", "--seed", "-1"], "--seed"),
-    "train: size beyond memory": lambda t, r, g: (["train", g, "--out", t / "o", "--size", "100000"],
-                                                  "the largest size that fits is"),
-    "train: resume another kind": lambda t, r, g: (["train", g, "--out", _run_copy(t, r), "--resume", "--kind", "svbrdf"],
-                                                   "of kind 'rgb'"),
-    "train: resume with a moved exemplar": lambda t, r, g: (["train", g, "--resume", "--out",
-                                                             _run_copy(t, r, _config_edit(exemplar=str(t / "gone.gif")))],
-                                                            "path from"),
-    "sample: not a run": lambda t, r, g: ((t / "e").mkdir() or ["sample", t / "e", "--out", t / "s"], "not a run folder"),
-    "sample: truncated checkpoint": lambda t, r, g: (["sample", _run_copy(t, r, lambda d: (d / "checkpoint.ndae").write_bytes(
-        (d / "checkpoint.ndae").read_bytes()[:100])), "--out", t / "s"], "corrupt or incompatible checkpoint"),
-    "sample: config not JSON": lambda t, r, g: (["sample", _run_copy(t, r, lambda d: (d / "config.json").write_text("{")),
-                                                 "--out", t / "s"], "not valid JSON"),
-    "sample: config size of the wrong type": lambda t, r, g: (["sample", _run_copy(t, r, _config_edit(size="sixteen")),
-                                                               "--out", t / "s"], "field 'size' must be an integer"),
-    "sample: empty config": lambda t, r, g: (["sample", _run_copy(t, r, lambda d: (d / "config.json").write_text("{}")),
-                                              "--out", t / "s"], "missing field 'kind'"),
-    "sample: NaN in config": lambda t, r, g: (["sample", _run_copy(t, r, _config_edit(lr=float("nan"))), "--out", t / "s"],
-                                              "non-finite number NaN"),
-    "sample: config with a bad phase": lambda t, r, g: (["sample", _run_copy(t, r, _config_edit(phases=[{"loss": "global"}])),
-                                                         "--out", t / "s"], "missing field 'phases[0].iters'"),
-    "sample: --out is a file": lambda t, r, g: ((t / "f.txt").write_text("mine") and
-                                                ["sample", r, "--out", t / "f.txt"], "is a file"),
-    "sample: --out holds other files": lambda t, r, g: ((t / "s").mkdir() or (t / "s" / "mine.png").write_bytes(b"x") and
-                                                        ["sample", r, "--out", t / "s"], "--overwrite"),
-    "sample: --out inside a read-only place": lambda t, r, g: (["sample", r, "--out", "/proc/ndae-test/s"], "cannot write"),
+    "train: size beyond memory": lambda t, r, g: (
+        ["train", g, "--out", t / "o", "--size", "100000"],
+        "the largest size that fits is",
+    ),
+    "train: resume another kind": lambda t, r, g: (
+        ["train", g, "--out", _run_copy(t, r), "--resume", "--kind", "svbrdf"],
+        "of kind 'rgb'",
+    ),
+    "train: resume with a moved exemplar": lambda t, r, g: (
+        ["train", g, "--resume", "--out", _run_copy(t, r, _config_edit(exemplar=str(t / "gone.gif")))],
+        "path from",
+    ),
+    "sample: not a run": lambda t, r, g: (
+        (t / "e").mkdir() or ["sample", t / "e", "--out", t / "s"],
+        "not a run folder",
+    ),
+    "sample: truncated checkpoint": lambda t, r, g: (
+        [
+            "sample",
+            _run_copy(t, r, lambda d: (d / "checkpoint.ndae").write_bytes((d / "checkpoint.ndae").read_bytes()[:100])),
+            "--out",
+            t / "s",
+        ],
+        "corrupt or incompatible checkpoint",
+    ),
+    "sample: config not JSON": lambda t, r, g: (
+        ["sample", _run_copy(t, r, lambda d: (d / "config.json").write_text("{")), "--out", t / "s"],
+        "not valid JSON",
+    ),
+    "sample: config size of the wrong type": lambda t, r, g: (
+        ["sample", _run_copy(t, r, _config_edit(size="sixteen")), "--out", t / "s"],
+        "field 'size' must be an integer",
+    ),
+    "sample: empty config": lambda t, r, g: (
+        ["sample", _run_copy(t, r, lambda d: (d / "config.json").write_text("{}")), "--out", t / "s"],
+        "missing field 'kind'",
+    ),
+    "sample: NaN in config": lambda t, r, g: (
+        ["sample", _run_copy(t, r, _config_edit(lr=float("nan"))), "--out", t / "s"],
+        "non-finite number NaN",
+    ),
+    "sample: config with a bad phase": lambda t, r, g: (
+        ["sample", _run_copy(t, r, _config_edit(phases=[{"loss": "global"}])), "--out", t / "s"],
+        "missing field 'phases[0].iters'",
+    ),
+    "sample: --out is a file": lambda t, r, g: (
+        (t / "f.txt").write_text("mine") and ["sample", r, "--out", t / "f.txt"],
+        "is a file",
+    ),
+    "sample: --out holds other files": lambda t, r, g: (
+        (t / "s").mkdir() or (t / "s" / "mine.png").write_bytes(b"x") and ["sample", r, "--out", t / "s"],
+        "--overwrite",
+    ),
+    "sample: --out inside a read-only place": lambda t, r, g: (
+        ["sample", r, "--out", "/proc/ndae-test/s"],
+        "cannot write",
+    ),
     "sample: negative seed": lambda t, r, g: (["sample", r, "--out", t / "s", "--seed", "-1"], "--seed"),
     "sample: zero fps": lambda t, r, g: (["sample", r, "--out", t / "s", "--fps", "0"], "--fps"),
-    "sample: frames beyond memory": lambda t, r, g: (["sample", r, "--out", t / "s", "--frames", "100000000"],
-                                                     "needs about"),
-    "relight: a light that is not finite": lambda t, r, g: (["relight", r, "--out", t / "x", "--light", "nan,0"],
-                                                            "finite numbers"),
+    "sample: frames beyond memory": lambda t, r, g: (
+        ["sample", r, "--out", t / "s", "--frames", "100000000"],
+        "needs about",
+    ),
+    "relight: a light that is not finite": lambda t, r, g: (
+        ["relight", r, "--out", t / "x", "--light", "nan,0"],
+        "finite numbers",
+    ),
     "export: an RGB run": lambda t, r, g: (["export", r, "--out", t / "x"], "needs an svBRDF run"),
     "relight: an RGB run": lambda t, r, g: (["relight", r, "--out", t / "x"], "needs an svBRDF run"),
-    "render: neither run nor export": lambda t, r, g: ((t / "e").mkdir() or ["render", t / "e", "--out", t / "v.mp4"],
-                                                       "neither an ndae export folder"),
-    "render: manifest without version": lambda t, r, g: (["render", _fake_export(t, format_version=KeyError), "--out",
-                                                          t / "v.mp4"], "no valid 'format_version'"),
-    "render: newer manifest": lambda t, r, g: (["render", _fake_export(t, format_version=99), "--out", t / "v.mp4"],
-                                               "newer than this ndae reads"),
-    "render: manifest with no frames": lambda t, r, g: (["render", _fake_export(t, frames=[]), "--out", t / "v.mp4"],
-                                                        "'frames' must be a non-empty list"),
-    "render: random bytes as EXR": lambda t, r, g: (["render", _damaged_export(t), "--out", t / "v.mp4", "--scene", "flash",
-                                                     "--variant", "scalar_rgb"], "unreadable or truncated EXR"),
-    "render: output group taken by a user's file": lambda t, r, g: ((t / "v.gif").write_bytes(b"mine") and
-                                                                    ["render", _fake_export(t), "--out", t / "v.mp4"],
-                                                                    "already holds v.gif"),
-    "evaluate: --out is a user's file": lambda t, r, g: ((t / "m.json").write_text("{}") and
-                                                         ["evaluate", r, "--exemplar", g, "--out", t / "m.json"],
-                                                         "not written by ndae"),
+    "render: neither run nor export": lambda t, r, g: (
+        (t / "e").mkdir() or ["render", t / "e", "--out", t / "v.mp4"],
+        "neither an ndae export folder",
+    ),
+    "render: manifest without version": lambda t, r, g: (
+        ["render", _fake_export(t, format_version=KeyError), "--out", t / "v.mp4"],
+        "no valid 'format_version'",
+    ),
+    "render: newer manifest": lambda t, r, g: (
+        ["render", _fake_export(t, format_version=99), "--out", t / "v.mp4"],
+        "newer than this ndae reads",
+    ),
+    "render: manifest with no frames": lambda t, r, g: (
+        ["render", _fake_export(t, frames=[]), "--out", t / "v.mp4"],
+        "'frames' must be a non-empty list",
+    ),
+    "render: random bytes as EXR": lambda t, r, g: (
+        ["render", _damaged_export(t), "--out", t / "v.mp4", "--scene", "flash", "--variant", "scalar_rgb"],
+        "unreadable or truncated EXR",
+    ),
+    "render: output group taken by a user's file": lambda t, r, g: (
+        (t / "v.gif").write_bytes(b"mine") and ["render", _fake_export(t), "--out", t / "v.mp4"],
+        "already holds v.gif",
+    ),
+    "evaluate: --out is a user's file": lambda t, r, g: (
+        (t / "m.json").write_text("{}") and ["evaluate", r, "--exemplar", g, "--out", t / "m.json"],
+        "not written by ndae",
+    ),
 }
 
 
@@ -185,6 +256,7 @@ def test_bad_input_is_one_line_and_touches_nothing(name, trained_run, tmp_path, 
 
 
 # -- output folders ---------------------------------------------------------------------------------------------------
+
 
 def test_sample_again_replaces_only_its_own_files(trained_run, tmp_path, capsys):
     run, _ = trained_run
@@ -222,8 +294,14 @@ def test_a_hostile_marker_cannot_delete_outside(trained_run, tmp_path):
     victim.write_text("precious")
     out = tmp_path / "s"
     out.mkdir()
-    (out / "ndae-output.json").write_text(json.dumps({"format": "ndae-output", "written": [
-        "../victim.txt", str(victim), "a/../../victim.txt", "frames/frame_0000.png"]}))
+    (out / "ndae-output.json").write_text(
+        json.dumps(
+            {
+                "format": "ndae-output",
+                "written": ["../victim.txt", str(victim), "a/../../victim.txt", "frames/frame_0000.png"],
+            }
+        )
+    )
     assert main(["sample", str(run), "--out", str(out), "--frames", "2"]) == 0
     assert victim.read_text() == "precious"
 
@@ -246,6 +324,7 @@ def test_failed_command_on_a_new_folder_leaves_nothing(tmp_path, capsys):
 
 
 # -- run folders: lock, temporaries, log ------------------------------------------------------------------------------
+
 
 def test_second_trainer_on_a_run_is_refused_and_a_stale_lock_taken_over(trained_run, tmp_path, capsys):
     from ode.checkpoint import RunLock
@@ -295,15 +374,24 @@ train(sys.argv[1], sys.argv[2], cfg, resume=sys.argv[3] == "1", progress=False)
 def test_kill_9_at_random_points_then_resume_gives_the_same_parameters(spots_gif, tmp_path):
     """SIGKILL a trainer several times (the checkpoint is written every 3 iterations, so some kills land in or near
     a write), resume each time; the end state equals an uninterrupted run's, bit for bit."""
-    env = {**os.environ, "NDAE_OFFLINE": "1", "JAX_PLATFORMS": "cpu",  # later processes reuse the compiled code
-           "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "xla"), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    env = {
+        **os.environ,
+        "NDAE_OFFLINE": "1",
+        "JAX_PLATFORMS": "cpu",  # later processes reuse the compiled code
+        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "xla"),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    }
     cmd = lambda out, resume: [sys.executable, "-c", KILL_SCRIPT, str(spots_gif), str(out), resume]
     subprocess.run(cmd(tmp_path / "whole", "0"), check=True, env=env, capture_output=True)
     rng = np.random.default_rng(0)
     out, kills = tmp_path / "killed", 0
-    for attempt in range(2):
-        p = subprocess.Popen(cmd(out, "1" if (out / "config.json").exists() else "0"), env=env,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(2):
+        p = subprocess.Popen(
+            cmd(out, "1" if (out / "config.json").exists() else "0"),
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         deadline = time.time() + 60
         start = _logged(out)
         while time.time() < deadline and p.poll() is None and _logged(out) < start + 2:
@@ -337,6 +425,7 @@ def _logged(run: Path) -> int:
 
 # -- smaller guarantees -----------------------------------------------------------------------------------------------
 
+
 def test_video_encoding_does_not_fork_a_multithreaded_process(tmp_path):
     import jax.numpy as jnp
 
@@ -368,10 +457,18 @@ def test_memory_guard_names_the_estimate_and_the_largest_size():
     cfg = preset("rgb", "quick")
     assert 1.2e9 < train_bytes(cfg) < 3e9  # measured peak at 32^2: 1.23 GB (benchmarks/memory.py)
     check_fits(train_bytes(cfg), "x", available=int(8e9))
-    with pytest.raises(MemoryGuardError, match=r"needs about .* GiB .* has 7.5 GiB available; the largest size that "
-                                               r"fits is (\d+)") as e:
-        check_fits(train_bytes(cfg, 4096), "training at 4096x4096", lambda s: train_bytes(cfg, s), 4,
-                   available=int(7.5 * 2**30))
+    with pytest.raises(
+        MemoryGuardError,
+        match=r"needs about .* GiB .* has 7.5 GiB available; the largest size that "
+        r"fits is (\d+)",
+    ) as e:
+        check_fits(
+            train_bytes(cfg, 4096),
+            "training at 4096x4096",
+            lambda s: train_bytes(cfg, s),
+            4,
+            available=int(7.5 * 2**30),
+        )
     largest = int(str(e.value).rsplit(" ", 1)[-1])
     assert largest % 4 == 0 and train_bytes(cfg, largest) <= 7.5 * 2**30 < train_bytes(cfg, largest + 4)
 

@@ -76,8 +76,13 @@ def test_cli_default_frame_count_is_the_exemplars(trained_run, tmp_path):
 
 
 def _cli(args, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, cwd=tmp_path,
-                       env={**__import__("os").environ, "NDAE_OFFLINE": "1"})
+    r = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**__import__("os").environ, "NDAE_OFFLINE": "1"},
+    )
     return r.returncode, r.stderr.strip().splitlines()
 
 

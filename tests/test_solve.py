@@ -44,7 +44,9 @@ def test_stiff_field_exceeds_budget_with_clear_error():
 
 def test_gradient_through_solver_matches_finite_differences():
     def f(a):
-        z1, _, _ = solve(lambda t, z: -a * z + jnp.sin(t), jnp.ones((1, 1, 1)), 0.0, 1.0, rtol=1e-6, atol=1e-6, max_steps=4096)
+        z1, _, _ = solve(
+            lambda t, z: -a * z + jnp.sin(t), jnp.ones((1, 1, 1)), 0.0, 1.0, rtol=1e-6, atol=1e-6, max_steps=4096
+        )
         return z1.sum()
 
     a = 0.7

@@ -19,7 +19,6 @@ from ode.unet import UNetConfig
 from pipeline.cli import main
 
 
-
 def _latent(size, diffuse, specular, au, av, height=0.0, brdf="anisotropic", free=9):
     """A spatially constant latent holding the given maps (values in [0, 1] stored as 2 v - 1)."""
     v = list(diffuse) + list(specular) + ([au, av] if brdf == "anisotropic" else [au])
@@ -64,7 +63,9 @@ def test_init_loss_uses_each_pixels_true_directions():
     assert float(v.loss("init", model, z, target, jax.random.PRNGKey(1))) < 1e-10
     moved = renderer.render(maps16, renderer.frame_points(16), (0.4, 0.0), 1.0, flat=True)
     assert float(v.loss("init", model, z, moved, jax.random.PRNGKey(1))) > 1e-4
-    assert float(v.loss("init", model, z.at[..., 8].set(0.5), target, jax.random.PRNGKey(1))) == pytest.approx(0.25, rel=1e-4)
+    assert float(v.loss("init", model, z.at[..., 8].set(0.5), target, jax.random.PRNGKey(1))) == pytest.approx(
+        0.25, rel=1e-4
+    )
 
 
 def test_local_loss_renders_crops_at_their_true_position():
@@ -86,7 +87,10 @@ def test_local_loss_renders_crops_at_their_true_position():
 def test_config_checks_and_isotropic_preset():
     cfg = preset("svbrdf", "paper")
     assert (cfg.size, cfg.crop, cfg.crops, cfg.unet.channels, cfg.t_warmup, cfg.t_end) == (256, 128, 36, 18, -2.0, 10.0)
-    assert [(p.loss, p.iters, p.refresh, p.fresh_optimizer) for p in cfg.phases] == [("init", 20000, 2, False), ("local", 40000, 6, True)]
+    assert [(p.loss, p.iters, p.refresh, p.fresh_optimizer) for p in cfg.phases] == [
+        ("init", 20000, 2, False),
+        ("local", 40000, 6, True),
+    ]
     iso = with_brdf(cfg, "isotropic")
     assert iso.unet.channels == 17 and iso.brdf == "isotropic"
     assert make_variant(iso, None).brdf == "isotropic"

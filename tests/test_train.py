@@ -76,7 +76,9 @@ def test_log_schedule_and_files(spots_gif, tmp_path, tiny_config):
 
 
 def test_loss_falls(spots_gif, tmp_path, tiny_config):
-    cfg = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 90, 1),), eval_every=90, checkpoint_every=90, lr=1e-2)
+    cfg = dataclasses.replace(
+        tiny_config, phases=(PhaseConfig("global", 90, 1),), eval_every=90, checkpoint_every=90, lr=1e-2
+    )
     run = tmp_path / "run"
     train(spots_gif, run, cfg, progress=False)
     log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
@@ -153,8 +155,10 @@ def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
     cfg = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 3, 1),))
     train(spots_gif, tmp_path / "plain", cfg, progress=False)
     train(spots_gif, tmp_path / "kinetic", dataclasses.replace(cfg, kinetic=10.0), progress=False)
-    plain, kin = ([json.loads(x)["loss"] for x in (tmp_path / r / "log.jsonl").read_text().splitlines()]
-                  for r in ("plain", "kinetic"))
+    plain, kin = (
+        [json.loads(x)["loss"] for x in (tmp_path / r / "log.jsonl").read_text().splitlines()]
+        for r in ("plain", "kinetic")
+    )
     assert kin[0] == pytest.approx(plain[0], rel=1e-6)
     assert kin[1:] != plain[1:]
     assert json.loads((tmp_path / "kinetic" / "config.json").read_text())["kinetic"] == 10.0
@@ -164,15 +168,21 @@ def test_warmup_training_cleans_the_first_frame(tmp_path):
     """A short warm-up-only run (R = 1) of the quick network on the bundled rusting steel at 16^2: the first frame
     starts as the initial noise (the field is zero at initialisation) and comes measurably closer to the smooth
     steel's gradient energy."""
+    from conftest import RUSTING_STEEL
+
     from metrics.figures import looks_like
     from ode.config import preset
     from ode.exemplar import load_exemplar
     from ode.sample import sample_images
 
-    from conftest import RUSTING_STEEL
-
-    cfg = dataclasses.replace(preset("rgb", "quick"), size=16, phases=(PhaseConfig("global", 60, 1, lr=3e-3),),
-                              eval_every=60, checkpoint_every=60, features="random")
+    cfg = dataclasses.replace(
+        preset("rgb", "quick"),
+        size=16,
+        phases=(PhaseConfig("global", 60, 1, lr=3e-3),),
+        eval_every=60,
+        checkpoint_every=60,
+        features="random",
+    )
     target = load_exemplar(RUSTING_STEEL, 16, 99, 0.0, 5.0).frames[0]
     train(RUSTING_STEEL, tmp_path / "run", cfg, progress=False)
     loaded = load_run(tmp_path / "run")

@@ -49,12 +49,17 @@ def test_resamplers():
     x = jax.random.normal(jax.random.PRNGKey(0), (8, 8, 3))
     np.testing.assert_allclose(downsample2(x)[1, 2], x[2:4, 4:6].mean(axis=(0, 1)), atol=1e-6)
     up = upsample2(x)
-    np.testing.assert_allclose(up[2 * 3, 2 * 4], 0.75 * 0.75 * x[3, 4] + 0.75 * 0.25 * (x[2, 4] + x[3, 3]) + 0.0625 * x[2, 3], atol=1e-5)
-    np.testing.assert_allclose(up[0, 0], 0.5625 * x[0, 0] + 0.1875 * (x[-1, 0] + x[0, -1]) + 0.0625 * x[-1, -1], atol=1e-5)
+    np.testing.assert_allclose(
+        up[2 * 3, 2 * 4], 0.75 * 0.75 * x[3, 4] + 0.75 * 0.25 * (x[2, 4] + x[3, 3]) + 0.0625 * x[2, 3], atol=1e-5
+    )
+    np.testing.assert_allclose(
+        up[0, 0], 0.5625 * x[0, 0] + 0.1875 * (x[-1, 0] + x[0, -1]) + 0.0625 * x[-1, -1], atol=1e-5
+    )
     np.testing.assert_allclose(downsample2(upsample2(x)).mean(), x.mean(), atol=1e-5)
 
 
 # ---- a straightforward channels-first (NCHW) reference of the same network, with the same parameters ----
+
 
 def _ref_conv(x, conv):  # x: (C, H, W)
     k = conv.weight.shape[0]
@@ -98,9 +103,12 @@ def _ref_attn(x, a):
 
 def _ref_resize(x, factor):
     c, h, w = x.shape
-    return jax.image.resize(jnp.pad(x, ((0, 0), (2, 2), (2, 2)), mode="wrap"), (c, int((h + 4) * factor), int((w + 4) * factor)),
-                            "bilinear", antialias=False)[:, int(2 * factor) : int(2 * factor) + int(h * factor),
-                                                         int(2 * factor) : int(2 * factor) + int(w * factor)]
+    return jax.image.resize(
+        jnp.pad(x, ((0, 0), (2, 2), (2, 2)), mode="wrap"),
+        (c, int((h + 4) * factor), int((w + 4) * factor)),
+        "bilinear",
+        antialias=False,
+    )[:, int(2 * factor) : int(2 * factor) + int(h * factor), int(2 * factor) : int(2 * factor) + int(w * factor)]
 
 
 def _reference_unet(m, t, z_chw):
@@ -142,7 +150,9 @@ def test_gradients_match_nchw_reference():
         return jnp.sum(m(jnp.float32(0.2), z) * target)
 
     def ref(m):
-        return jnp.sum(jnp.transpose(_reference_unet(m, jnp.float32(0.2), jnp.transpose(z, (2, 0, 1))), (1, 2, 0)) * target)
+        return jnp.sum(
+            jnp.transpose(_reference_unet(m, jnp.float32(0.2), jnp.transpose(z, (2, 0, 1))), (1, 2, 0)) * target
+        )
 
     g1 = eqx.filter_grad(ours)(m)
     g2 = eqx.filter_grad(ref)(m)

@@ -39,7 +39,14 @@ class _Tensor:
 
     def __reduce__(self):
         stride = tuple(s // self.arr.itemsize for s in self.arr.strides)
-        return self.rebuild, (_Storage(self.key, self.arr.size), 0, self.arr.shape, stride, False, collections.OrderedDict())
+        return self.rebuild, (
+            _Storage(self.key, self.arr.size),
+            0,
+            self.arr.shape,
+            stride,
+            False,
+            collections.OrderedDict(),
+        )
 
 
 class _Storage:
@@ -62,7 +69,8 @@ def _pickle_state_dict(sd: dict[str, np.ndarray], legacy: bool) -> tuple[bytes, 
                 return None
 
         tensors = collections.OrderedDict(
-            (name, _Tensor(str(i), np.ascontiguousarray(a, np.float32), utils._rebuild_tensor_v2)) for i, (name, a) in enumerate(sd.items())
+            (name, _Tensor(str(i), np.ascontiguousarray(a, np.float32), utils._rebuild_tensor_v2))
+            for i, (name, a) in enumerate(sd.items())
         )
         P(buf, protocol=2).dump(tensors)
         return buf.getvalue(), list(tensors)
