@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-RUNTIME = 1.3e9  # JAX, XLA's compiled code and the Python process
+RUNTIME = 1.5e9  # JAX, XLA's compiled code and the Python process
 PER_CHANNEL_PIXEL = 200.0  # training: bytes per ODE-state pixel and network channel
 PER_LOSS_PIXEL = 9.5e3  # training: bytes per pixel of an image the loss compares (its feature pyramid)
 FORWARD_SHARE = 0.25  # sampling keeps no activations for a backward pass

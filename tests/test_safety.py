@@ -455,7 +455,7 @@ def test_memory_guard_names_the_estimate_and_the_largest_size():
     from ode.memory import MemoryGuardError, check_fits, train_bytes
 
     cfg = preset("rgb", "quick")
-    assert 1.2e9 < train_bytes(cfg) < 3e9  # measured peak at 32^2: 1.23 GB (benchmarks/memory.py)
+    assert 1.26e9 < train_bytes(cfg) < 3e9  # measured peak at 32^2: 1.26 GB (benchmarks/memory.py)
     check_fits(train_bytes(cfg), "x", available=int(8e9))
     with pytest.raises(
         MemoryGuardError,
