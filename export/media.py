@@ -9,9 +9,21 @@ import numpy as np
 from jaxtyping import Float
 from PIL import Image
 
+VIDEO_MIN_SIZE = 256  # small textures are shown at least this large in videos and GIFs
+
 
 def to_uint8(images: Float[np.ndarray, "... 3"]) -> np.ndarray:
     return (np.clip(np.asarray(images, np.float32), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def video_upscale(size: int) -> int:
+    """The pixel-repetition factor that shows a ``size`` texture at least ``VIDEO_MIN_SIZE`` large."""
+    return max(1, VIDEO_MIN_SIZE // size)
+
+
+def _repeat(frames: np.ndarray, k: int) -> np.ndarray:
+    """Nearest (pixel-repetition) upscaling by ``k`` of (N, H, W, C) frames."""
+    return frames.repeat(k, axis=1).repeat(k, axis=2) if k > 1 else frames
 
 
 def write_png_sequence(images: Float[np.ndarray, "n h w 3"], paths: Sequence[str | Path]) -> list[Path]:
@@ -44,9 +56,7 @@ def write_mp4(images: Float[np.ndarray, "n h w 3"], path: str | Path, fps: float
 
     import imageio_ffmpeg
 
-    frames = _even(
-        to_uint8(images).repeat(upscale, axis=1).repeat(upscale, axis=2) if upscale > 1 else to_uint8(images)
-    )
+    frames = _even(_repeat(to_uint8(images), upscale))
     n, h, w, _ = frames.shape
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -91,9 +101,7 @@ def write_mp4(images: Float[np.ndarray, "n h w 3"], path: str | Path, fps: float
 
 
 def write_gif(images: Float[np.ndarray, "n h w 3"], path: str | Path, fps: float = 20.0, upscale: int = 1) -> Path:
-    frames = to_uint8(images)
-    if upscale > 1:
-        frames = frames.repeat(upscale, axis=1).repeat(upscale, axis=2)
+    frames = _repeat(to_uint8(images), upscale)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     pil = [Image.fromarray(f) for f in frames]

@@ -18,6 +18,7 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".exr"}
 VIDEO_SUFFIXES = {".mp4", ".mov", ".m4v", ".webm", ".mkv", ".avi"}
 ANIMATION_SUFFIXES = {".gif", ".webp", ".png", ".apng"}
 TIMESTAMP_FILES = ("timestamps.txt", "times.txt")
+MAX_FRAMES = 100  # frames an exemplar is resampled to at most (the paper's, and every preset's)
 
 
 class ExemplarError(ValueError):

@@ -18,7 +18,7 @@ import optax
 
 from . import __version__
 from .checkpoint import CONFIG, RunError, write_json
-from .exemplar import load_exemplar
+from .exemplar import MAX_FRAMES, load_exemplar
 from .features import load_features
 from .projection import RGBVariant
 
@@ -42,7 +42,7 @@ def framewise(
 
     if (out.root / CONFIG).exists():
         raise RunError(f"{out.root}: already holds a run; choose another --out")
-    ex = load_exemplar(exemplar_path, size, frames or 100, 0.0, 1.0)  # at most 100 frames, as the presets
+    ex = load_exemplar(exemplar_path, size, frames or MAX_FRAMES, 0.0, 1.0)
     feats = load_features(features, seed=seed)
     opt = optax.adam(lr)
     noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))

@@ -53,13 +53,16 @@ def frame_times(cfg: TrainConfig, n_frames: int, warmup: bool = False) -> np.nda
     return times.astype(np.float32)
 
 
+SAMPLE_MAX_STEPS = 8192  # a sampled trajectory's step budget: far above any trained field's need (50-150)
+
+
 @eqx.filter_jit
 def _trajectory(model, z0, t0, t1, ts, rtol, atol, max_steps):
     return solve(model, z0, t0, t1, ts=ts, rtol=rtol, atol=atol, max_steps=max_steps)
 
 
 def sample_latents(
-    loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0, max_steps: int = 8192
+    loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0, max_steps: int = SAMPLE_MAX_STEPS
 ) -> tuple[Float[Array, "n s s c"], int]:
     """Latent states at ``times`` from noise of the given spatial size (any multiple of the UNet's multiple)."""
     cfg = loaded.config

@@ -49,6 +49,9 @@ from .memory import check_fits, train_bytes
 from .projection import Model, make_variant
 from .solve import check_solve, solve, solve_kinetic
 
+EVAL_STEP_FACTOR = 4  # a whole trajectory t_I..t_E may take this many times a training segment's step budget
+EVAL_NOISE_SEED = 7919  # the inference loss's fixed noise: seed + this, apart from every training draw
+
 
 class NaNLossError(RuntimeError):
     """The loss became NaN/inf; the run stopped and its last good checkpoint is untouched."""
@@ -119,7 +122,14 @@ def make_eval(cfg: TrainConfig) -> Callable:
     @eqx.filter_jit
     def evaluate(variant, phase, model, z0, ts, targets, key):
         zs, steps, ok = solve(
-            model, z0, cfg.t_warmup, cfg.t_end, ts=ts, rtol=cfg.rtol, atol=cfg.atol, max_steps=4 * cfg.max_steps
+            model,
+            z0,
+            cfg.t_warmup,
+            cfg.t_end,
+            ts=ts,
+            rtol=cfg.rtol,
+            atol=cfg.atol,
+            max_steps=EVAL_STEP_FACTOR * cfg.max_steps,
         )
         keys = jax.random.split(key, ts.shape[0])
         losses = jax.vmap(lambda z, y, k: variant.loss(phase, model, z, y, k))(zs, targets, keys)
@@ -313,12 +323,12 @@ def train(
                         variant,
                         phase.loss,
                         model,
-                        variant.noise(jax.random.PRNGKey(cfg.seed + 7919), ode_size, cfg.unet.channels),
+                        variant.noise(jax.random.PRNGKey(cfg.seed + EVAL_NOISE_SEED), ode_size, cfg.unet.channels),
                         jnp.asarray(eval_times),
                         eval_targets,
                         jax.random.PRNGKey(cfg.seed + 1),
                     )
-                    check_solve(ev_ok, ev_steps, 4 * cfg.max_steps, cfg.t_warmup, cfg.t_end)
+                    check_solve(ev_ok, ev_steps, EVAL_STEP_FACTOR * cfg.max_steps, cfg.t_warmup, cfg.t_end)
                     rec["eval_loss"], rec["eval_steps"] = float(ev_loss), int(ev_steps)
                     if plateau.update(float(ev_loss), i + 1, cfg.plateau_patience, cfg.lr_min):
                         opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)

@@ -242,7 +242,7 @@ def cmd_train(a) -> dict:
 
 
 def cmd_sample(a) -> dict:
-    from export.media import write_gif
+    from export.media import video_upscale, write_gif
     from export.outdir import OutputFolder
     from ode.checkpoint import write_json
     from ode.sample import sample_images
@@ -265,7 +265,7 @@ def cmd_sample(a) -> dict:
         else:
             images, steps = sample_images(loaded, size, times, seed=a.seed)
             write_sequence(images, out, "frames", "sample.mp4", a.fps)
-            write_gif(images, out.path("sample.gif"), fps=a.fps, upscale=max(1, 256 // size))
+            write_gif(images, out.path("sample.gif"), fps=a.fps, upscale=video_upscale(size))
             info.update(solver_steps=steps, frames=str(out.root / "frames"), video=str(out.root / "sample.mp4"))
         info["seconds"] = round(time.perf_counter() - tic, 3)
         write_json(out.path("sample.json"), info)
@@ -351,7 +351,7 @@ def cmd_demo(a) -> dict:
 def _demo(a, files, tic: float) -> dict:
     import numpy as np
 
-    from export.media import side_by_side, write_gif, write_mp4, write_png_sequence
+    from export.media import side_by_side, video_upscale, write_gif, write_mp4, write_png_sequence
     from ode.exemplar import load_exemplar
     from ode.sample import frame_times, load_run, sample_images
 
@@ -401,7 +401,7 @@ def _demo(a, files, tic: float) -> dict:
         )
         centre = read(out / "sample" / "centre")
         both = side_by_side(ex.frames[ex.index_at(times)], centre)
-        up = max(1, 256 // size)
+        up = video_upscale(size)
         mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
         gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
         rows = [ex.frames[ex.index_at(times)], centre] + [read(out / "relit" / l) for l in NOVEL_LIGHTS]
@@ -434,7 +434,7 @@ def _demo(a, files, tic: float) -> dict:
         ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end)
         ex_frames = np.repeat(np.repeat(ex.frames[ex.index_at(times)], 2, axis=1), 2, axis=2)
         both = side_by_side(ex_frames, images)
-        up = max(1, 256 // size)
+        up = video_upscale(size)
         mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
         gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
         _save_png(np.tile(images[-1], (2, 2, 1)), files.path("tiled_last_frame.png"), up)

@@ -22,11 +22,11 @@ def sample_setup(a):
 def write_sequence(images, out, sub: str, video: str | None, fps: float) -> None:
     """Numbered PNGs in ``out/sub/`` (an :class:`export.outdir.OutputFolder`) and, if named, an MP4 ``out/video``
     (upscaled to at least 256 px)."""
-    from export.media import write_mp4, write_png_sequence
+    from export.media import video_upscale, write_mp4, write_png_sequence
 
     write_png_sequence(images, out.sequence(sub, len(images)))
     if video is not None:
-        write_mp4(images, out.path(video), fps=fps, upscale=max(1, 256 // images.shape[1]))
+        write_mp4(images, out.path(video), fps=fps, upscale=video_upscale(images.shape[1]))
 
 
 def intensity(loaded) -> float:

@@ -82,7 +82,7 @@ def cmd_evaluate(a) -> dict:
     from metrics import non_straightness, realism
     from metrics.figures import DESCRIPTIONS, figures
     from ode.checkpoint import write_json
-    from ode.exemplar import load_exemplar
+    from ode.exemplar import MAX_FRAMES, load_exemplar
     from ode.features import load_features
     from renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
@@ -97,7 +97,7 @@ def cmd_evaluate(a) -> dict:
 
     @cache
     def frames_of(folder: str, size: int):  # each exemplar / ground-truth folder is read once per size
-        return load_exemplar(folder, size, 100, 0.0, 1.0)
+        return load_exemplar(folder, size, MAX_FRAMES, 0.0, 1.0)
 
     features = load_features(a.features or "auto", seed=a.seed)
     rows, sizes = [], set()

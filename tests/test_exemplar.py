@@ -91,11 +91,11 @@ def test_rgba_alpha_composited(tmp_path):
 
 
 def test_mp4(tmp_path):
-    import imageio.v3 as iio
+    from export.media import write_mp4
 
     frames = growing_spots(6, 32)
     p = tmp_path / "v.mp4"
-    iio.imwrite(p, frames, plugin="FFMPEG", fps=10, codec="libx264", macro_block_size=1)
+    write_mp4(frames / 255.0, p, fps=10)
     ex = load_exemplar(p, 16, 100, 0, 5)
     assert ex.frames.shape == (6, 16, 16, 3)
     assert ex.frames[0].mean() > ex.frames[-1].mean()
