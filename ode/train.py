@@ -202,7 +202,8 @@ def train(
             exemplar_path = saved_exemplar
     elif (run / CONFIG).exists():
         raise RunError(f"{run}: already holds a run; pass --resume to continue it or choose another --out")
-    elif run.is_dir() and any(run.iterdir()):
+    # a folder holding only the lock or temporaries of a start that was killed early counts as empty
+    elif run.is_dir() and any(p.name != RunLock.NAME and p.suffix != ".tmp" for p in run.iterdir()):
         raise RunError(f"--out {run}: is not empty and holds no ndae run; choose a new or empty folder")
 
     cfg.check()

@@ -345,6 +345,18 @@ def test_second_trainer_on_a_run_is_refused_and_a_stale_lock_taken_over(trained_
     assert not list(copy.glob("*.tmp")) and not (copy / "train.lock").exists()
 
 
+def test_a_new_run_starts_in_a_folder_left_by_a_start_killed_early(spots_gif, tiny_config, tmp_path):
+    from ode.train import train
+
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "train.lock").write_text(json.dumps({"pid": 999999, "host": "here"}))
+    (out / "config.json.4242.tmp").write_bytes(b"{")
+    res = train(spots_gif, out, tiny_config.with_iters(2), progress=False)
+    assert res["iters_done"] == 2 and json.loads((out / "config.json").read_text())["kind"] == "rgb"
+    assert sorted(p.name for p in out.iterdir() if p.is_file()) == ["checkpoint.ndae", "config.json", "log.jsonl"]
+
+
 def test_resume_appends_to_the_log_without_rewriting_it(trained_run, tmp_path):
     from ode.checkpoint import truncate_log
 
