@@ -384,8 +384,9 @@ train(sys.argv[1], sys.argv[2], cfg, resume=sys.argv[3] == "1", progress=False)
 
 
 def test_kill_9_at_random_points_then_resume_gives_the_same_parameters(spots_gif, tmp_path):
-    """SIGKILL a trainer several times (the checkpoint is written every 3 iterations, so some kills land in or near
-    a write), resume each time; the end state equals an uninterrupted run's, bit for bit."""
+    """SIGKILL a trainer twice at random moments (the checkpoint is written every 3 iterations, so kills land in or
+    near a write), then leave what a kill in the middle of a checkpoint write leaves; resume each time. The end state
+    equals an uninterrupted run's, bit for bit, and the log holds every iteration once."""
     env = {
         **os.environ,
         "NDAE_OFFLINE": "1",
@@ -414,7 +415,12 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_parameters(spots_gif
             kills += 1
         p.wait()
     assert kills == 2
+    # and what a kill in the middle of a checkpoint write leaves: half a temporary, the log's last line cut
+    (out / "checkpoint.ndae.31337.tmp").write_bytes((out / "checkpoint.ndae").read_bytes()[:1000])
+    with open(out / "log.jsonl", "a") as f:
+        f.write('{"iter": 39, "lo')
     subprocess.run(cmd(out, "1"), check=True, env=env, capture_output=True)
+    assert not list(out.glob("*.tmp"))
     from ode.sample import load_run
 
     a, b = load_run(tmp_path / "whole"), load_run(out)
