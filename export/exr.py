@@ -11,7 +11,6 @@ Every failure is an :class:`ExportError` whose message is one line naming the fi
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -126,10 +125,10 @@ def native_output_captured():
 
 
 def write_manifest(folder: Path, manifest: dict[str, Any]) -> Path:
+    from ode.checkpoint import write_json
+
     path = Path(folder) / MANIFEST
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **manifest}, indent=2) + "\n")
-    tmp.replace(path)
+    write_json(path, {"format": FORMAT, "format_version": FORMAT_VERSION, **manifest})
     return path
 
 

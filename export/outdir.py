@@ -61,6 +61,15 @@ def _ndae_folder(p: Path) -> bool:
         return False
 
 
+def _mkdir(folder: Path, prefix: str) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(
+            f"{prefix}{folder}: cannot create the folder ({e.strerror or e.__class__.__name__})"
+        ) from None
+
+
 def _probe_writable(folder: Path) -> None:
     """Fail early, before any work, where the folder (or the one it will be made in) is read-only."""
     try:
@@ -130,10 +139,7 @@ class OutputFolder:
             )
         if p.is_dir():
             raise OutputError(f"{p}: is a folder where ndae writes a file")
-        try:
-            p.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise OutputError(f"{p.parent}: cannot create the folder ({e.strerror or e.__class__.__name__})") from None
+        _mkdir(p.parent, "")
         self.written.add(rel)
         return p
 
@@ -161,6 +167,7 @@ class OutputFolder:
         if not listed and not self.previous:  # nothing written, nothing to remember
             return
         from ode import __version__
+        from ode.checkpoint import write_json
 
         body = {
             "format": FORMAT,
@@ -169,9 +176,7 @@ class OutputFolder:
             "ndae_version": __version__,
             "written": sorted(listed),
         }
-        tmp = self.root / f".{self.marker}.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(body, indent=2) + "\n")
-        os.replace(tmp, self.root / self.marker)
+        write_json(self.root / self.marker, body)
 
     def __enter__(self) -> OutputFolder:
         return self
@@ -194,11 +199,6 @@ def check_output_file(path: str | Path, fmt: str, *, overwrite: bool = False, op
             raise OutputError(
                 f"{option} {path}: exists and was not written by ndae; choose another name or pass --overwrite"
             )
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(
-            f"{option} {path.parent}: cannot create the folder ({e.strerror or e.__class__.__name__})"
-        ) from None
+    _mkdir(path.parent, f"{option} ")
     _probe_writable(path.parent)
     return path

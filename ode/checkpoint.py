@@ -42,15 +42,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             tmp.unlink()
 
 
-def remove_stale_temporaries(run: Path) -> list[Path]:
-    """Temporary files a crashed writer left in a run folder (``*.tmp``: ours only, never other files). Call it
-    while holding the run's lock, so no live writer's file is removed."""
-    gone = []
+def remove_stale_temporaries(run: Path) -> None:
+    """Remove the temporary files a crashed writer left in a run folder (``*.tmp``: ours only, never other files).
+    Call it while holding the run's lock, so no live writer's file is removed."""
     for p in Path(run).glob("*.tmp"):
         if p.is_file() and p.name.split(".")[0] in ("checkpoint", "config", "log"):
             p.unlink()
-            gone.append(p)
-    return gone
 
 
 class RunLock:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 import time
@@ -352,6 +351,7 @@ def _demo(a, files, tic: float) -> dict:
     import numpy as np
 
     from export.media import side_by_side, video_upscale, write_gif, write_mp4, write_png_sequence
+    from ode.checkpoint import write_json
     from ode.exemplar import load_exemplar
     from ode.sample import frame_times, load_run, sample_images
 
@@ -456,7 +456,7 @@ def _demo(a, files, tic: float) -> dict:
         ]
     wall = time.perf_counter() - tic
     summary["wall_seconds"] = round(wall, 1)
-    files.path("demo.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(files.path("demo.json"), summary)
     print(f"\nndae demo ({a.kind}) finished in {wall / 60:.1f} min. Results:")
     for line in lines:
         print(f"  {line}")
