@@ -99,6 +99,32 @@ def tonemap(x: np.ndarray) -> np.ndarray:
     return np.asarray(renderer.tonemap(x))
 
 
+def blank_maps(size: int, diffuse: float = 0.0) -> dict[str, np.ndarray]:
+    """Placeholder maps of the right shapes, to build a scene whose textures :func:`set_textures` then replaces."""
+    return {
+        "diffuse": np.full((size, size, 3), diffuse, np.float32),
+        "specular": np.zeros((size, size, 3), np.float32),
+        "roughness": np.full((size, size, 2), 0.5, np.float32),
+        "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1)),
+    }
+
+
+def set_textures(params, prefix: str, maps: dict[str, np.ndarray]) -> None:
+    """Write one frame's maps into the ``ndae`` BSDF's textures at ``prefix`` of a traversed scene (rows flipped:
+    Mitsuba's v runs up); the caller calls ``params.update()``."""
+    import mitsuba as mi
+
+    channels = {
+        "diffuse": maps["diffuse"],
+        "specular": maps["specular"],
+        "alpha_u": maps["roughness"][..., 0:1],
+        "alpha_v": maps["roughness"][..., 1:2],
+        "normal": maps["normal"],
+    }
+    for name, a in channels.items():
+        params[f"{prefix}{name}.data"] = mi.TensorXf(np.ascontiguousarray(np.flipud(a.astype(np.float32))))
+
+
 class FlashSequence:
     """One Mitsuba scene of the flat sample reused for every frame and light: textures and the light position are
     updated in place (rebuilding the scene costs ~0.15 s per frame in llvm_ad_rgb, an update ~0.005 s)."""
@@ -109,14 +135,8 @@ class FlashSequence:
         from .bsdf import register
 
         register()
-        blank = {
-            "diffuse": np.zeros((size, size, 3), np.float32),
-            "specular": np.zeros((size, size, 3), np.float32),
-            "roughness": np.full((size, size, 2), 0.5, np.float32),
-            "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1)),
-        }
         self.size = size
-        self.scene = mi.load_dict(flash_scene(blank, (0.0, 0.0), intensity, res, spp))
+        self.scene = mi.load_dict(flash_scene(blank_maps(size), (0.0, 0.0), intensity, res, spp))
         self.params = mi.traverse(self.scene)
 
     def render(self, maps: dict[str, np.ndarray], light: tuple[float, float], seed: int = 0) -> np.ndarray:
@@ -125,15 +145,7 @@ class FlashSequence:
 
         if maps["diffuse"].shape[0] != self.size:
             raise ValueError(f"maps of size {maps['diffuse'].shape[0]} given to a {self.size}^2 flash scene")
-        channels = {
-            "diffuse": maps["diffuse"],
-            "specular": maps["specular"],
-            "alpha_u": maps["roughness"][..., 0:1],
-            "alpha_v": maps["roughness"][..., 1:2],
-            "normal": maps["normal"],
-        }
-        for name, a in channels.items():
-            self.params[f"sample.bsdf.{name}.data"] = mi.TensorXf(np.ascontiguousarray(np.flipud(a.astype(np.float32))))
+        set_textures(self.params, "sample.bsdf.", maps)
         self.params["flash.position"] = mi.ScalarPoint3f(float(light[0]), float(light[1]), 1.0)
         self.params.update()
         return np.asarray(mi.render(self.scene, seed=seed), np.float32)[..., :3]

@@ -131,33 +131,20 @@ class TeaserSequence:
         import mitsuba as mi
 
         from .bsdf import register
+        from .flash import blank_maps
 
         register()
-        blank = {
-            "diffuse": np.full((size, size, 3), 0.5, np.float32),
-            "specular": np.zeros((size, size, 3), np.float32),
-            "roughness": np.full((size, size, 2), 0.5, np.float32),
-            "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1)),
-        }
         self._tmp = tempfile.TemporaryDirectory(prefix="ndae_teaser_")
-        self.scene = mi.load_dict(teaser_scene(blank, res, spp, Path(self._tmp.name)))
+        self.scene = mi.load_dict(teaser_scene(blank_maps(size, diffuse=0.5), res, spp, Path(self._tmp.name)))
         self.params = mi.traverse(self.scene)
         self.prefix = next(k for k in self.params.keys() if k.endswith("diffuse.data")).rsplit("diffuse.data", 1)[0]
 
     def render(self, maps: dict[str, np.ndarray], seed: int = 0) -> np.ndarray:
         import mitsuba as mi
 
-        channels = {
-            "diffuse": maps["diffuse"],
-            "specular": maps["specular"],
-            "alpha_u": maps["roughness"][..., 0:1],
-            "alpha_v": maps["roughness"][..., 1:2],
-            "normal": maps["normal"],
-        }
-        for name, a in channels.items():
-            self.params[f"{self.prefix}{name}.data"] = mi.TensorXf(
-                np.ascontiguousarray(np.flipud(a.astype(np.float32)))
-            )
+        from .flash import set_textures
+
+        set_textures(self.params, self.prefix, maps)
         self.params.update()
         return np.asarray(mi.render(self.scene, seed=seed), np.float32)[..., :3]
 
