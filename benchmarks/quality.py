@@ -24,6 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from metrics import non_straightness, realism  # noqa: E402
+from metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
 from metrics.figures import figures  # noqa: E402
 from ode.config import preset  # noqa: E402
 from ode.exemplar import load_exemplar  # noqa: E402
@@ -33,12 +34,7 @@ from ode.train import train  # noqa: E402
 from pipeline.cli import _positive  # noqa: E402
 
 COLUMNS = [
-    ("time_order", "order"),
-    ("structure", "struct"),
-    ("first_patch", "p0"),
-    ("first_gradient_ratio", "g0"),
-    ("change", "change"),
-    ("colour_path", "colour"),
+    *FIGURE_COLUMNS,
     ("gram", "Gram"),
     ("swd", "SWD"),
     ("non_straightness", "non-str"),

@@ -178,6 +178,16 @@ def figures(frames: Frames, exemplar: Frames, seed: int = 0) -> Figures:
     )
 
 
+# the figures' table columns (field, short header), shared by `ndae evaluate` and benchmarks/quality.py
+COLUMNS = [
+    ("time_order", "order"),
+    ("structure", "struct."),
+    ("first_patch", "p0"),
+    ("first_gradient_ratio", "g0"),
+    ("change", "change"),
+    ("colour_path", "colour"),
+]
+
 DESCRIPTIONS = {
     "time_order": "fraction of frames whose colour statistics are closer to the same-time exemplar frame than to "
     "the mirrored-time one (goal >= 0.9)",

@@ -159,14 +159,11 @@ def cmd_evaluate(a) -> dict:
 
 
 def _print_table(result: dict) -> None:
+    from metrics.figures import COLUMNS as FIGURE_COLUMNS
+
     cols = [
         ("method", "method"),
-        ("time_order", "order"),
-        ("structure", "struct."),
-        ("first_patch", "p0"),
-        ("first_gradient_ratio", "g0"),
-        ("change", "change"),
-        ("colour_path", "colour"),
+        *FIGURE_COLUMNS,
         ("gram", "Gram"),
         ("swd", "SWD"),
         ("non_straightness", "non-straight."),

@@ -171,43 +171,13 @@ def test_evaluate_svbrdf_with_relit_ground_truth(svbrdf_run, tmp_path):
     gt = tmp_path / "gt"
     assert main(["synth", "patina", "--out", str(gt), "--size", "16", "--frames", "5"]) == 0
     out = tmp_path / "m.json"
-    assert (
-        main(
-            [
-                "evaluate",
-                str(svbrdf_run),
-                "--exemplar",
-                str(gt / "exemplar"),
-                "--relit-gt",
-                str(gt / "relit"),
-                "--out",
-                str(out),
-                "--features",
-                "random",
-            ]
-        )
-        == 0
-    )
+    args = ["evaluate", str(svbrdf_run), "--exemplar", str(gt / "exemplar"), "--relit-gt", str(gt / "relit")]
+    args += ["--out", str(out), "--features", "random"]
+    assert main(args) == 0
     row = json.loads(out.read_text())["rows"][0]
     assert row["kind"] == "svbrdf" and set(row["novel_per_light"]) == {"top", "left", "bottom-right"}
     assert np.isfinite(row["gram_novel"]) and row["swd_novel"] > 0
     import shutil
 
     shutil.rmtree(gt / "relit" / "left")
-    assert (
-        main(
-            [
-                "evaluate",
-                str(svbrdf_run),
-                "--exemplar",
-                str(gt / "exemplar"),
-                "--relit-gt",
-                str(gt / "relit"),
-                "--out",
-                str(out),
-                "--features",
-                "random",
-            ]
-        )
-        == 2
-    )
+    assert main(args) == 2
