@@ -38,6 +38,13 @@ def _seed(v: str) -> int:
     return n
 
 
+def _port(v: str) -> int:
+    n = int(v)
+    if not 0 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number 0-65535 (0: a free one), got {v}")
+    return n
+
+
 def _fps(v: str) -> float:
     x = float(v)
     if not math.isfinite(x) or x <= 0:
@@ -195,6 +202,19 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--iters", type=_positive, default=200, help="optimisation steps per frame")
     b.add_argument("--features", choices=["auto", "vgg19", "random"])
     b.add_argument("--seed", type=_seed, default=0)
+
+    w = sub.add_parser(
+        "view", parents=[writes], help="an interactive WebGL2 viewer (time, light, maps, tiling) in the browser"
+    )
+    w.add_argument(
+        "source", metavar="RUN_OR_EXPORT", help="a run folder, an `ndae export` folder, or a viewer folder to serve"
+    )
+    w.add_argument("--out", help="viewer folder: index.html, view.js, view.json, maps/ (default: SOURCE_view)")
+    w.add_argument("--size", type=_positive, help="from a run: spatial size (default: the exemplar size)")
+    w.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
+    w.add_argument("--seed", type=_seed, default=0, help="from a run: the sampling seed (as in `ndae export`)")
+    w.add_argument("--serve", action="store_true", help="serve the folder on 127.0.0.1 until Ctrl-C")
+    w.add_argument("--port", type=_port, default=0, help="port for --serve (default: a free one)")
 
     d = sub.add_parser("demo", parents=[writes], help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
@@ -474,6 +494,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from .evaluation import cmd_baseline, cmd_evaluate, cmd_synth
     from .svbrdf import cmd_export, cmd_relight, cmd_render
+    from .view import cmd_view
 
     try:
         {
@@ -486,6 +507,7 @@ def main(argv: list[str] | None = None) -> int:
             "synth": cmd_synth,
             "baseline": cmd_baseline,
             "demo": cmd_demo,
+            "view": cmd_view,
         }[args.command](args)
     except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)
