@@ -243,6 +243,17 @@ _RGB_QUICK = dataclasses.replace(
     fallback_features="pca",
 )
 
+# long: for a CPU left running for about an hour: the quick recipe at 64^2 (twice the resolution, so textures with
+# detail of a few pixels at 32^2 keep it) with more iterations in both phases.
+_RGB_LONG = dataclasses.replace(
+    _RGB_QUICK,
+    preset="long",
+    size=64,
+    phases=(PhaseConfig("global", 300, 1, lr=3e-3), PhaseConfig("global", 2700, 6, lr=1e-3)),
+    plateau_patience=300,
+    checkpoint_every=50,
+)
+
 # svBRDF (docs/method.md): 256^2 flash-lit frames, ODE at 128^2 crops, 20k init iterations (R = 2) then 40k local-crop
 # iterations (R = 6) with a fresh optimiser state; 2 levels 64/128, no attention; 9 map + 9 free channels.
 _SVBRDF_PAPER = TrainConfig(
@@ -300,6 +311,7 @@ def with_brdf(cfg: TrainConfig, brdf: str) -> TrainConfig:
 _PRESETS = {
     ("rgb", "paper"): _RGB_PAPER,
     ("rgb", "quick"): _RGB_QUICK,
+    ("rgb", "long"): _RGB_LONG,
     ("svbrdf", "paper"): _SVBRDF_PAPER,
     ("svbrdf", "quick"): _SVBRDF_QUICK,
 }

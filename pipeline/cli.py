@@ -78,7 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("exemplar", help="GIF / animated WebP / MP4, or a folder of PNG/JPG/EXR frames")
     t.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     t.add_argument("--out", required=True, help="run folder (config.json, checkpoint.ndae, log.jsonl, previews/)")
-    t.add_argument("--preset", choices=["quick", "paper"], default="quick")
+    t.add_argument(
+        "--preset",
+        choices=["quick", "long", "paper"],
+        default="quick",
+        help="quick: ~10 min on 2 CPU cores; long: ~1 hour on 2 cores at 64^2 (RGB); paper: the paper's, for a GPU",
+    )
     t.add_argument(
         "--iters",
         type=_positive,

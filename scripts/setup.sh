@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up (or update) the project's virtual environment in .venv: Python 3.11+, the package and its test/Mitsuba
 # extras. Idempotent; safe to run before every command. Mitsuba's llvm_ad_rgb variant needs a shared libLLVM 19:
-# installed with apt-get where we can (root, Debian), otherwise Mitsuba falls back to scalar_rgb.
+# installed with apt-get where we can (root, Debian), otherwise Mitsuba falls back to scalar_rgb; likewise Chromium
+# for the viewer's browser tests (skipped without it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -33,5 +34,16 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libLLVM-19\|libLLVM.so.19'; then
       || echo "setup: could not install libllvm19; Mitsuba will use scalar_rgb"
   else
     echo "setup: libLLVM 19 not found and apt-get unavailable; Mitsuba will use scalar_rgb"
+  fi
+fi
+
+# the viewer's browser tests drive a real headless Chromium (Playwright comes with the test extra)
+if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1 && [ -z "${NDAE_CHROMIUM:-}" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "setup: installing chromium for the viewer's browser tests"
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+      || echo "setup: could not install chromium; the viewer's browser tests will be skipped"
+  else
+    echo "setup: chromium not found and apt-get unavailable; the viewer's browser tests will be skipped"
   fi
 fi

@@ -289,3 +289,16 @@ def test_damaged_map_file_shows_an_error_in_the_page(chromium, designed, tmp_pat
     page = chromium(missing, ready=False)
     text = page.error_text()
     assert "maps/frame_0000.bin" in text and "missing" in text and "404" in text
+
+
+@needs_browser
+def test_rgb_player_shows_the_sampled_frames_tiled(chromium, trained_run, tmp_path):
+    run, _ = trained_run
+    assert main(["view", str(run), "--out", str(tmp_path / "v"), "--frames", "3", "--size", "16"]) == 0
+    page = chromium(tmp_path / "v")
+    assert page.page.locator("#sphere-view").is_hidden() and page.page.locator("#map").is_hidden()
+    for i in (0, 2):
+        page.render(frame=i, tiles=2)
+        png = np.asarray(Image.open(tmp_path / "v" / "frames" / f"frame_{i:04d}.png"), np.float32)
+        np.testing.assert_array_equal(np.round(page.pixels() * 255), np.tile(png, (2, 2, 1)))
+    assert page.problems() == []
