@@ -22,6 +22,7 @@ from jaxtyping import Float
 FORMAT = "ndae-svbrdf-exr"
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
+MITSUBA_FRAGMENT = "ndae_bsdf.xml"
 LAYERS: dict[str, tuple[str, ...]] = {
     "diffuse": ("R", "G", "B"),
     "specular": ("R", "G", "B"),
@@ -210,3 +211,23 @@ def write_png_maps(
                 png.Writer(q.shape[1], q.shape[0], bitdepth=16, greyscale=q.ndim == 2).write(fh, rows.tolist())
         paths.append(p)
     return paths
+
+
+def mitsuba_fragment(folder: Path, frames: int) -> str:
+    """A Mitsuba 3 XML fragment with the ``ndae`` BSDF (id ``ndae``) of one frame of the export in ``folder``:
+    parameters ``frame`` (0000 ... ) and ``ndae_maps`` (the folder, absolute: Mitsuba resolves an included file's
+    relative names against the including scene's folder, not the fragment's)."""
+    from xml.sax.saxutils import quoteattr
+
+    return (
+        '<scene version="3.0.0">\n'
+        f"    <!-- ndae: the learnt material at one of the {frames} exported frames. Include this file in a scene,\n"
+        '         give a shape <ref id="ndae"/>, and load with mi.load_file(scene, frame="0042") after\n'
+        "         scenes.bsdf.register() (ndae's BSDF plugin); ndae_maps=... points at a moved export folder. -->\n"
+        f'    <default name="ndae_maps" value={quoteattr(str(Path(folder).resolve()))}/>\n'
+        '    <default name="frame" value="0000"/>\n'
+        '    <bsdf type="ndae" id="ndae">\n'
+        '        <string name="maps" value="$ndae_maps/frame_$frame.exr"/>\n'
+        "    </bsdf>\n"
+        "</scene>\n"
+    )

@@ -156,12 +156,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--half", action="store_true", help="half-float channels instead of float32")
     e.add_argument("--png", type=int, choices=[8, 16], help="also write 8- or 16-bit PNG map sets per frame")
+    e.add_argument(
+        "--mitsuba-xml",
+        action="store_true",
+        help="also write ndae_bsdf.xml: a Mitsuba fragment with the ndae BSDF of any frame (parameter 'frame')",
+    )
 
     g = sub.add_parser(
         "render", parents=[writes], help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene"
     )
     g.add_argument("source", metavar="RUN_OR_EXPORT", help="an svBRDF run folder or an `ndae export` folder")
-    g.add_argument("--scene", choices=["flash", "teaser"], default="teaser")
+    g.add_argument(
+        "--scene",
+        default="teaser",
+        help="teaser (default), flash (the flat sample under a flash) or a Mitsuba 3 scene file FILE.xml (with --bsdf)",
+    )
+    g.add_argument("--bsdf", metavar="ID", help="scene file: the BSDF (or the shape whose BSDF) the material replaces")
+    g.add_argument("--mesh", help="any mesh with UVs trimesh reads (OBJ, PLY, glTF/GLB), framed automatically")
+    g.add_argument("--envmap", help="--mesh: an EXR or HDR environment map to light it (default: a soft key light)")
+    g.add_argument(
+        "--uv-scale", type=float, default=1.0, help="scene file or mesh: repeat the maps K times per UV unit"
+    )
+    g.add_argument("--loop", action="store_true", help="play forward then back, for a clip that loops")
     g.add_argument("--out", required=True, help="FILE.mp4 (FILE.gif, FILE_triptych.png and FILE.json next to it)")
     g.add_argument(
         "--variant",
@@ -169,7 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)",
     )
     g.add_argument("--spp", type=_positive, help="samples per pixel (default: 32 teaser / 16 flash; 4 in scalar_rgb)")
-    g.add_argument("--frames", type=_positive, help="time steps to render (default: every exported frame)")
+    g.add_argument(
+        "--frames", type=_positive, help="output frames, evenly in time over the sequence (default: one per frame)"
+    )
     g.add_argument("--res", help="WxH (default: 384x216 teaser, 160x90 in scalar_rgb; flash: the map size)")
     g.add_argument("--light", default="centre", help="flash scene: the light, as for relight (default: centre)")
     g.add_argument("--size", type=_positive, help="from a run: map size to export (default: the exemplar size)")

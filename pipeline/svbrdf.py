@@ -12,14 +12,32 @@ from .commands import intensity, sample_setup, write_sequence
 
 
 def export_maps(
-    loaded, size, times, seed, out, sub: str = "", half: bool = False, png: int | None = None, progress: bool = True
+    loaded,
+    size,
+    times,
+    seed,
+    out,
+    sub: str = "",
+    half: bool = False,
+    png: int | None = None,
+    progress: bool = True,
+    mitsuba_xml: bool = False,
 ) -> tuple[dict, int]:
     """Sample the run's maps and write them into the output folder ``out`` as ``sub/frame_NNNN.exr`` +
-    ``sub/manifest.json``; returns (manifest, steps)."""
+    ``sub/manifest.json`` (and ``sub/ndae_bsdf.xml``, a Mitsuba fragment); returns (manifest, steps)."""
     from tqdm import tqdm
 
     import renderer
-    from export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest, write_png_maps
+    from export.exr import (
+        CHANNELS,
+        MANIFEST,
+        MITSUBA_FRAGMENT,
+        frame_name,
+        mitsuba_fragment,
+        write_frame,
+        write_manifest,
+        write_png_maps,
+    )
     from ode import __version__
     from ode.sample import normals, sample_maps
 
@@ -88,6 +106,8 @@ def export_maps(
         "png_maps": f"{png}-bit in png/ (height min-max normalised per frame, see height_range)" if png else None,
     }
     write_manifest(at(MANIFEST).parent, manifest)
+    if mitsuba_xml:
+        at(MITSUBA_FRAGMENT).write_text(mitsuba_fragment(at(MITSUBA_FRAGMENT).parent, len(times)))
     return manifest, steps
 
 
@@ -101,7 +121,9 @@ def cmd_export(a) -> dict:
     require_svbrdf(loaded, "export")
     tic = time.perf_counter()
     with out:
-        manifest, steps = export_maps(loaded, size, times, a.seed, out, half=a.half, png=a.png)
+        manifest, steps = export_maps(
+            loaded, size, times, a.seed, out, half=a.half, png=a.png, mitsuba_xml=a.mitsuba_xml
+        )
     seconds = time.perf_counter() - tic
     print(f"exported {len(times)} frames at {size}x{size} ({manifest['pixel_type']}) in {seconds:.1f} s -> {a.out}/")
     return {"out": str(a.out), "frames": len(times), "seconds": round(seconds, 3), "solver_steps": steps}
@@ -179,7 +201,40 @@ def _mitsuba_flash(out, manifest: dict, named, spp: int, fps: float) -> float:
     return round((time.perf_counter() - tic) / max(count, 1), 4)
 
 
-def _parse_res(spec: str | None, default: tuple[int, int]) -> tuple[int, int]:
+def frame_schedule(times: list[float], n: int | None, loop: bool = False) -> np.ndarray:
+    """Which sequence frame each output frame shows: ``n`` output frames evenly in time over the sequence (default:
+    one per frame), each the frame nearest that time (key frames keep their true times); ``loop`` plays forward
+    then back (a ping-pong that loops without a jump)."""
+    t = np.asarray(times, np.float64)
+    count = n or len(t)
+    wanted = np.linspace(t[0], t[-1], count)
+    picks = np.abs(t[None, :] - wanted[:, None]).argmin(axis=1)
+    if loop and count > 2:
+        picks = np.concatenate([picks, picks[-2:0:-1]])
+    return picks
+
+
+def _scene_choice(a) -> Path | None:
+    """The user's scene file (None for the built-in scenes), with the options that go with each checked."""
+    is_file = a.scene not in ("flash", "teaser")
+    if is_file and not a.scene.lower().endswith(".xml"):
+        raise ValueError(f"--scene {a.scene}: use flash, teaser or a Mitsuba scene file (.xml)")
+    if is_file and not a.bsdf:
+        raise ValueError(f"--scene {a.scene}: name the BSDF (or shape) to replace with --bsdf ID")
+    if a.bsdf and not is_file:
+        raise ValueError("--bsdf applies to a scene file (--scene FILE.xml)")
+    if a.mesh and a.scene != "teaser":
+        raise ValueError("--mesh renders its own scene; leave out --scene")
+    if a.envmap and not a.mesh:
+        raise ValueError("--envmap lights a --mesh render")
+    if a.uv_scale <= 0 or not np.isfinite(a.uv_scale):
+        raise ValueError(f"--uv-scale {a.uv_scale}: must be a positive number")
+    if is_file and not Path(a.scene).is_file():
+        raise ValueError(f"{a.scene}: no such scene file")
+    return Path(a.scene) if is_file else None
+
+
+def _parse_res(spec: str | None, default: tuple[int, int] | None) -> tuple[int, int] | None:
     if spec is None:
         return default
     try:
@@ -227,6 +282,7 @@ def cmd_render(a) -> dict:
     out = Path(a.out)
     if out.suffix.lower() != ".mp4":
         raise ValueError(f"--out {out}: give a .mp4 file name (the GIF and triptych are written next to it)")
+    scene_file = _scene_choice(a)
     names = [out.name, out.with_suffix(".gif").name, f"{out.stem}_triptych.png", out.with_suffix(".json").name]
     files = OutputFolder.open(out.parent, "render", overwrite=a.overwrite, group=names)
     variant = pick_variant(a.variant)
@@ -236,11 +292,26 @@ def cmd_render(a) -> dict:
             "ndae: rendering with scalar_rgb (slow: one Python BSDF call per sample); defaults lowered", file=sys.stderr
         )
     folder, manifest = _frames_of(Path(a.source), a)
-    picks = np.unique(
-        np.linspace(0, len(manifest["frames"]) - 1, a.frames or len(manifest["frames"])).round().astype(int)
-    )
+    picks = frame_schedule([f["time"] for f in manifest["frames"]], a.frames, loop=a.loop)
     size = manifest["size"]
-    if a.scene == "teaser":
+    frames = [read_frame(folder / manifest["frames"][i]["file"]) for i in np.unique(picks)]  # damaged: fail now
+    frames = dict(zip(np.unique(picks).tolist(), frames))
+    if scene_file is not None or a.mesh:
+        from scenes.teaser import srgb
+        from scenes.user import load_mesh_scene, load_user_scene
+
+        first = frames[int(picks[0])]
+        if a.mesh:
+            res = _parse_res(a.res, (160, 160) if scalar else (320, 320))
+            spp = a.spp or (4 if scalar else 32)
+            scene = load_mesh_scene(a.mesh, first, res, spp, envmap=a.envmap, uv_scale=a.uv_scale)
+        else:
+            res = _parse_res(a.res, None)
+            scene = load_user_scene(scene_file, a.bsdf, first, spp=a.spp, res=res, uv_scale=a.uv_scale)
+            res, spp = scene.res, a.spp or "the scene's"
+        encode = srgb
+        render = lambda maps, i: scene.render(maps, seed=i)
+    elif a.scene == "teaser":
         from scenes.teaser import TeaserSequence, srgb
 
         res = _parse_res(a.res, (160, 90) if scalar else (384, 216))
@@ -258,15 +329,14 @@ def cmd_render(a) -> dict:
         _, light = parse_light(a.light)
         scene, encode = FlashSequence(size, manifest["light_intensity"], res=res[0], spp=spp), tonemap
         render = lambda maps, i: scene.render(maps, light, seed=i)
-    frames = [
-        read_frame(folder / manifest["frames"][i]["file"]) for i in picks
-    ]  # a damaged frame fails before any work
+    what = Path(a.mesh).name if a.mesh else Path(a.scene).name
     tic = time.perf_counter()
-    images = []
-    for i, maps in zip(tqdm(picks, desc=f"render {a.scene} ({variant})", unit="frame", dynamic_ncols=True), frames):
-        images.append(encode(render(maps, int(i))))
+    rendered = {}  # each sequence frame once (a loop or a slowed-down clip shows some twice), seeded by its index
+    for i in tqdm(picks, desc=f"render {what} ({variant})", unit="frame", dynamic_ncols=True):
+        if int(i) not in rendered:
+            rendered[int(i)] = encode(render(frames[int(i)], int(i)))
     seconds = time.perf_counter() - tic
-    images = np.stack(images)
+    images = np.stack([rendered[int(i)] for i in picks])
     from PIL import Image
 
     from export.media import to_uint8
@@ -276,13 +346,19 @@ def cmd_render(a) -> dict:
     info = {
         "format": "ndae-render",
         "source": str(folder),
-        "scene": a.scene,
+        "scene": str(Path(a.scene).resolve()) if scene_file else a.scene,
+        "mesh": str(Path(a.mesh).resolve()) if a.mesh else None,
+        "envmap": str(Path(a.envmap).resolve()) if a.envmap else None,
+        "bsdf": a.bsdf,
         "variant": variant,
         "res": list(res),
         "spp": spp,
         "frames": len(images),
+        "fps": a.fps,
+        "loop": a.loop,
+        "source_frames": [int(i) for i in picks],
         "times": [manifest["frames"][i]["time"] for i in picks],
-        "seconds_per_frame": round(seconds / len(images), 4),
+        "seconds_per_frame": round(seconds / len(rendered), 4),
         "mp4": str(out),
     }
     with files:
@@ -292,7 +368,7 @@ def cmd_render(a) -> dict:
         Image.fromarray(to_uint8(np.concatenate([thirds[0], gap, thirds[1], gap, thirds[2]], axis=1))).save(triptych)
         write_json(js, info)
     print(
-        f"rendered {len(images)} frames of the {a.scene} scene at {res[0]}x{res[1]}, {spp} spp, {variant}: "
+        f"rendered {len(images)} frames of {what} at {res[0]}x{res[1]}, {spp} spp, {variant}: "
         f"{info['seconds_per_frame']:.2f} s/frame -> {out} (+ .gif, _triptych.png)"
     )
     return info

@@ -11,8 +11,9 @@ works under path tracing with any emitter, not only with point lights. p_spec = 
 clamped to [0.1, 0.9].
 
 Parameters (textures or constants): ``diffuse``, ``specular`` (RGB), ``alpha_u``, ``alpha_v`` (float), ``normal``
-(RGB, unbounded, tangent space; default (0, 0, 1)). A Python plugin is defined per Mitsuba variant:
-call :func:`register` after ``mi.set_variant``.
+(RGB, unbounded, tangent space; default (0, 0, 1)); or ``maps``: the file name of one exported frame
+(``frame_NNNN.exr``), with optional ``uv_scale`` and ``filter_type`` (default bilinear). A Python plugin is defined
+per Mitsuba variant: call :func:`register` after ``mi.set_variant``.
 """
 
 from __future__ import annotations
@@ -38,6 +39,20 @@ def register(variant: str | None = None) -> str:
     return variant
 
 
+def _frame_textures(maps: str, filter_type: str, props) -> dict:
+    """The five textures of one exported frame (``maps``: a frame_NNNN.exr of ``ndae export``, resolved like any
+    Mitsuba file name), with an optional ``uv_scale``."""
+    import mitsuba as mi
+
+    from export.exr import read_frame
+
+    from .flash import ndae_bsdf
+
+    path = str(mi.file_resolver().resolve(str(maps)))
+    bsdf = ndae_bsdf(read_frame(path), filter_type=filter_type, uv_scale=float(props.get("uv_scale", 1.0)))
+    return {k: mi.load_dict(bsdf[k]) for k in ("diffuse", "specular", "alpha_u", "alpha_v", "normal")}
+
+
 def _make_class():
     import drjit as dr
     import mitsuba as mi
@@ -45,11 +60,16 @@ def _make_class():
     class NdaeBSDF(mi.BSDF):
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
-            self.diffuse = props.get_texture("diffuse", 0.5)
-            self.specular = props.get_texture("specular", 0.04)
-            self.alpha_u = props.get_texture("alpha_u", 0.3)
-            self.alpha_v = props.get_texture("alpha_v", 0.3)
-            self.normal = props.get_unbounded_texture("normal") if "normal" in props else None
+            if "maps" in props:  # one frame of an export folder: the textures come from its EXR
+                textures = _frame_textures(props["maps"], props.get("filter_type", "bilinear"), props)
+                self.diffuse, self.specular = textures["diffuse"], textures["specular"]
+                self.alpha_u, self.alpha_v, self.normal = textures["alpha_u"], textures["alpha_v"], textures["normal"]
+            else:
+                self.diffuse = props.get_texture("diffuse", 0.5)
+                self.specular = props.get_texture("specular", 0.04)
+                self.alpha_u = props.get_texture("alpha_u", 0.3)
+                self.alpha_v = props.get_texture("alpha_v", 0.3)
+                self.normal = props.get_unbounded_texture("normal") if "normal" in props else None
             flags = (
                 mi.BSDFFlags.DiffuseReflection
                 | mi.BSDFFlags.GlossyReflection
