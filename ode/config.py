@@ -297,6 +297,33 @@ _SVBRDF_QUICK = dataclasses.replace(
 )
 
 
+def configured(
+    kind: str,
+    name: str,
+    *,
+    size: int | None = None,
+    seed: int = 0,
+    features: str | None = None,
+    brdf: str | None = None,
+    iters: int | None = None,
+) -> TrainConfig:
+    """A preset with what ``ndae train`` lets a user change (``ndae batch`` uses the same): another size (svBRDF:
+    the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model and iteration count."""
+    cfg = preset(kind, name)
+    changes: dict[str, Any] = {"seed": seed}
+    if size:
+        changes["size"] = size
+        if cfg.kind == "svbrdf":
+            m = cfg.unet.multiple
+            changes["crop"] = max(m, round(size * cfg.crop / cfg.size / m) * m)
+    if features:
+        changes["features"] = features
+    cfg = dataclasses.replace(cfg, **changes)
+    if brdf:
+        cfg = with_brdf(cfg, brdf)
+    return cfg.with_iters(iters) if iters else cfg
+
+
 def with_brdf(cfg: TrainConfig, brdf: str) -> TrainConfig:
     """An svBRDF config with the anisotropic or isotropic model (the latent loses one channel for isotropic)."""
     from .projection import map_channels

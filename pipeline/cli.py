@@ -45,6 +45,20 @@ def _port(v: str) -> int:
     return n
 
 
+def _positive_float(v: str) -> float:
+    x = float(v)
+    if not math.isfinite(x) or x <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {v}")
+    return x
+
+
+def _nonnegative_float(v: str) -> float:
+    x = float(v)
+    if not math.isfinite(x) or x < 0:
+        raise argparse.ArgumentTypeError(f"must be zero or a positive number, got {v}")
+    return x
+
+
 def _fps(v: str) -> float:
     x = float(v)
     if not math.isfinite(x) or x <= 0:
@@ -239,6 +253,31 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--serve", action="store_true", help="serve the folder on 127.0.0.1 until Ctrl-C")
     w.add_argument("--port", type=_port, default=0, help="port for --serve (default: a free one)")
 
+    bt = sub.add_parser("batch", help="train (sample, export, evaluate) many exemplars as Ray tasks, resumably")
+    bt.add_argument("source", help="a folder of exemplars (files, frame folders) or a manifest (.json / .toml)")
+    bt.add_argument("--out", required=True, help="batch root: ROOT/<name>/{run,sample,export}, ROOT/summary.json")
+    bt.add_argument(
+        "--kind",
+        choices=["auto", "rgb", "svbrdf"],
+        default="auto",
+        help="for exemplars without their own (auto: the manifest must say; a folder cannot)",
+    )
+    bt.add_argument("--preset", choices=["quick", "long", "paper"], default="quick")
+    bt.add_argument(
+        "--address", default="local", help="local (start Ray here), auto (the running cluster) or HOST:PORT"
+    )
+    bt.add_argument("--iters", type=_positive, help="as in `ndae train`, for exemplars without their own")
+    bt.add_argument("--size", type=_positive, help="as in `ndae train`, for exemplars without their own")
+    bt.add_argument("--seed", type=_seed, help="as in `ndae train`, for exemplars without their own")
+    bt.add_argument("--cpus-per-run", type=_positive_float, default=1.0, help="Ray CPUs per task (default 1)")
+    bt.add_argument("--gpus-per-run", type=_nonnegative_float, default=0.0, help="Ray GPUs per task (default 0)")
+    bt.add_argument("--max-retries", type=_seed, default=2, help="retries of a task whose worker dies (default 2)")
+    bt.add_argument(
+        "--export", action="store_true", help="svBRDF exemplars: also the EXR sequence (ROOT/<name>/export)"
+    )
+    bt.add_argument("--evaluate", action="store_true", help="also `ndae evaluate` each run (ROOT/<name>/metrics.json)")
+    bt.add_argument("--dry-run", action="store_true", help="print the plan and each exemplar's state; run nothing")
+
     d = sub.add_parser("demo", parents=[writes], help="the whole pipeline on a bundled exemplar, sized for a CPU")
     d.add_argument("--out", default="demo_out")
     d.add_argument(
@@ -255,26 +294,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_train(a) -> dict:
     from ode.checkpoint import check_kind
-    from ode.config import preset, with_brdf
+    from ode.config import configured
     from ode.train import train
 
     if a.resume and (Path(a.out) / "config.json").exists():
         check_kind(Path(a.out), a.kind)
-    cfg = preset(a.kind, a.preset)
-    changes = {"seed": a.seed}
-    if a.size:
-        changes["size"] = a.size
-        if cfg.kind == "svbrdf":  # keep the preset's crop : frame ratio
-            changes["crop"] = max(
-                cfg.unet.multiple, round(a.size * cfg.crop / cfg.size / cfg.unet.multiple) * cfg.unet.multiple
-            )
-    if a.features:
-        changes["features"] = a.features
-    cfg = dataclasses.replace(cfg, **changes)
-    if a.brdf:
-        cfg = with_brdf(cfg, a.brdf)
-    if a.iters:
-        cfg = cfg.with_iters(a.iters)
+    cfg = configured(a.kind, a.preset, size=a.size, seed=a.seed, features=a.features, brdf=a.brdf, iters=a.iters)
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None)
     print(
         f"trained {res['iters_done']}/{res['iters_total']} iterations, final loss {res['final_loss']}, "
@@ -515,6 +540,7 @@ def main(argv: list[str] | None = None) -> int:
     from ode.solve import StiffODEError
     from ode.train import NaNLossError
 
+    from .batch import cmd_batch
     from .evaluation import cmd_baseline, cmd_evaluate, cmd_synth
     from .svbrdf import cmd_export, cmd_relight, cmd_render
     from .view import cmd_view
@@ -531,6 +557,7 @@ def main(argv: list[str] | None = None) -> int:
             "baseline": cmd_baseline,
             "demo": cmd_demo,
             "view": cmd_view,
+            "batch": cmd_batch,
         }[args.command](args)
     except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError) as e:
         print(f"ndae: error: {str(e).splitlines()[0] if str(e) else e.__class__.__name__}", file=sys.stderr)

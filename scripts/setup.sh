@@ -23,7 +23,7 @@ fi
 stamp=.venv/.ndae-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -e '.[test,mitsuba]'
+  .venv/bin/python -m pip install --quiet -e '.[test,mitsuba,cluster]'
   touch "$stamp"
 fi
 

@@ -1,0 +1,138 @@
+"""`ndae batch` on a local Ray instance: a batch completes and writes its summary, a rerun trains nothing, a bad
+exemplar fails alone, and a worker killed mid-training is retried and ends bit-identical to an uninterrupted run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import sys
+
+import jax
+import numpy as np
+import pytest
+from conftest import growing_spots
+from PIL import Image
+
+from pipeline.batch import BatchError, plan
+from pipeline.cli import main
+
+ray = pytest.importorskip("ray")
+
+
+def tiny_config(path):
+    from ode.config import PhaseConfig, preset
+    from ode.unet import UNetConfig
+
+    cfg = dataclasses.replace(
+        preset("rgb", "quick"),
+        size=16,
+        frames=12,
+        unet=UNetConfig(channels=12, widths=(8, 16), attention=False),
+        phases=(PhaseConfig("global", 12, 3),),
+        eval_every=12,
+        checkpoint_every=4,
+        features="random",
+        lr=5e-3,
+    )
+    path.write_text(json.dumps(cfg.to_dict()))
+    return path
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    """A manifest of three exemplars: two identical ones (one will be killed once) and an unreadable one."""
+    root = tmp_path_factory.mktemp("batch_src")
+    imgs = [Image.fromarray(f) for f in growing_spots()]
+    imgs[0].save(root / "spots.gif", save_all=True, append_images=imgs[1:], duration=50, loop=0)
+    (root / "broken.gif").write_bytes(b"GIF89a, but nothing else")
+    tiny_config(root / "tiny.json")
+    manifest = {
+        "defaults": {"kind": "rgb", "config": "tiny.json"},
+        "exemplars": [
+            {"name": "killed", "path": "spots.gif"},
+            {"name": "straight", "path": "spots.gif"},
+            {"name": "broken", "path": "broken.gif"},
+        ],
+    }
+    (root / "batch.json").write_text(json.dumps(manifest))
+    return root
+
+
+def test_plan_reads_folders_and_manifests_and_refuses_what_it_cannot_tell(source, tmp_path):
+    jobs = plan(source / "batch.json", {"kind": "auto"})
+    assert [j.name for j in jobs] == ["killed", "straight", "broken"]
+    assert all(j.kind == "rgb" and j.config().size == 16 for j in jobs)
+    with pytest.raises(BatchError, match="cannot tell an RGB time-lapse from a flash-lit one"):
+        plan(source, {"kind": "auto"})
+    jobs = plan(source, {"kind": "svbrdf", "size": 32, "iters": 10})
+    assert [j.name for j in jobs] == ["broken", "spots"] and jobs[1].config().iters == 10
+    toml = tmp_path / "b.toml"
+    toml.write_text('[defaults]\nkind = "rgb"\n[[exemplars]]\npath = "x.gif"\nseed = 3\n')
+    (job,) = plan(toml, {})
+    assert job.seed == 3 and job.exemplar == str((tmp_path / "x.gif").resolve())
+    bad = {
+        '{"exemplars": [{"path": "a.gif", "colour": 1}]}': "unknown option(s) colour",
+        '{"exemplars": [{"path": "a.gif"}, {"path": "b/a.gif"}]}': "two exemplars named 'a'",
+        '{"exemplars": [{"name": "x"}]}': 'exemplars[0] needs a "path"',
+        '{"exemplars": [{"path": "a.gif", "kind": "rgb", "iters": 0}]}': "'iters' must be a positive integer",
+        '{"exemplars": [{"path": "a.gif", "kind": "paint"}]}': "kind must be rgb or svbrdf",
+        '{"exemplars": []}': 'under "exemplars"',
+        "{not json": "unreadable manifest",
+    }
+    for text, expected in bad.items():
+        (tmp_path / "m.json").write_text(text)
+        with pytest.raises(BatchError, match=re.escape(expected)):
+            plan(tmp_path / "m.json", {"kind": "rgb"})
+
+
+def test_batch_retries_a_killed_worker_skips_finished_runs_and_isolates_bad_input(
+    source, tmp_path, monkeypatch, capsys
+):
+    from ode.sample import load_run
+
+    root = tmp_path / "out"
+    monkeypatch.setenv("NDAE_BATCH_TEST_EXIT_AFTER", "killed:4")  # its first task exits after 4 iterations
+    args = ["batch", str(source / "batch.json"), "--out", str(root), "--evaluate", "--max-retries", "2"]
+    assert main(args) == 0
+    assert not ray.is_initialized()  # the local instance is shut down
+    summary = json.loads((root / "summary.json").read_text())
+    rows = {r["name"]: r for r in summary["exemplars"]}
+    assert summary["format"] == "ndae-batch" and summary["counts"] == {"done": 2, "skipped": 0, "failed": 1}
+    assert rows["killed"]["status"] == "done" and rows["killed"]["attempts"] == 2
+    assert rows["straight"]["attempts"] == 1 and rows["straight"]["iterations"] == 12
+    assert rows["broken"]["status"] == "failed" and "broken.gif" in rows["broken"]["error"]
+    for name in ("killed", "straight"):
+        m = rows[name]["metrics"]
+        assert 0 <= m["time_order"] <= 1 and m["gram"] > 0 and m["swd"] > 0
+        assert (root / name / "sample" / "sample.json").is_file()
+    assert set(summary["mean"]) >= {"gram", "swd", "non_straightness", "time_order", "structure", "colour_path"}
+    # the killed run resumed from its checkpoint at 4 and ended where the uninterrupted one did, bit for bit
+    a, b = (load_run(root / n / "run").model for n in ("killed", "straight"))
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    logs = {n: (root / n / "run" / "log.jsonl").read_text().splitlines() for n in ("killed", "straight")}
+    assert [json.loads(l)["iter"] for l in logs["killed"]] == list(range(12))
+    table = capsys.readouterr().out
+    assert "mean" in table and "killed" in table and "failed" in table
+    # again: the finished exemplars are skipped (no training, nothing rewritten), the broken one fails again
+    stamp = (root / "killed" / "run" / "checkpoint.ndae").stat().st_mtime_ns
+    assert main(args) == 0
+    summary = json.loads((root / "summary.json").read_text())
+    assert summary["counts"] == {"done": 0, "skipped": 2, "failed": 1}
+    assert (root / "killed" / "run" / "checkpoint.ndae").stat().st_mtime_ns == stamp
+    for n, lines in logs.items():
+        assert (root / n / "run" / "log.jsonl").read_text().splitlines() == lines
+    assert main([*args[:4], "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "killed  rgb  quick  16  12  0  done" in out and "broken" in out
+
+
+def test_batch_refuses_a_foreign_root_and_names_the_missing_extra(source, tmp_path, monkeypatch, capsys):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("x")
+    assert main(["batch", str(source / "batch.json"), "--out", str(tmp_path / "mine")]) == 2
+    assert "holds no summary.json of an earlier batch" in capsys.readouterr().err
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    assert main(["batch", str(source / "batch.json"), "--out", str(tmp_path / "new")]) == 2
+    assert "pip install 'ndae[cluster]'" in capsys.readouterr().err
