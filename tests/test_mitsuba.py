@@ -61,9 +61,22 @@ def _rel(a, b):
     return np.abs(a - b) / np.maximum(np.abs(b), 1e-3)
 
 
-def test_plugin_constants_match_renderer():
-    assert scenes.bsdf.ALPHA_MIN == renderer.ALPHA_MIN
-    assert scenes.flash.HALF_EXTENT == pytest.approx(renderer.HALF_EXTENT)
+def test_plugin_clamps_roughness_as_the_renderer_does():
+    """Below ALPHA_MIN (here 0: a delta lobe unclamped) the plugin and renderer/ evaluate the same clamped lobe."""
+    _variant_or_skip("llvm_ad_rgb")
+    rng = np.random.default_rng(1)
+    wi = rng.normal(size=(64, 3))
+    wi[:, 2] = np.abs(wi[:, 2]) + 0.05
+    wi = (wi / np.linalg.norm(wi, axis=1, keepdims=True)).astype(np.float32)
+    wo = (wi * [-1, -1, 1]).astype(np.float32)  # mirror directions: the specular peak, where the clamp matters
+    params = {"diffuse": {"type": "rgb", "value": [0.2] * 3}, "specular": {"type": "rgb", "value": [0.5] * 3}}
+    ours = _plugin_eval({**params, "alpha_u": 0.0, "alpha_v": 0.0}, wi, wo)
+    kd, ks = jnp.full((64, 3), 0.2), jnp.full((64, 3), 0.5)
+    ref = np.asarray(renderer.cook_torrance(jnp.asarray(wo), jnp.asarray(wi), kd, ks, 0.0, 0.0)) * wo[:, 2:3]
+    assert np.all(np.isfinite(ours)) and ref.max() > 100  # a sharp but finite peak
+    assert _rel(ours, ref).max() < 1e-3
+    at_min = _plugin_eval({**params, "alpha_u": renderer.ALPHA_MIN, "alpha_v": renderer.ALPHA_MIN}, wi, wo)
+    np.testing.assert_allclose(ours, at_min, rtol=1e-5)
 
 
 @pytest.mark.parametrize("variant,size", [("llvm_ad_rgb", 32), ("scalar_rgb", 12)])

@@ -124,7 +124,14 @@ def test_sample_writes_maps_and_centre_renders_and_relight_matches(svbrdf_run, t
     assert Image.open(sheets[0]).size == (5 * 16 + 4 * 2, 16)
     info = json.loads((out / "sample.json").read_text())
     assert info["kind"] == "svbrdf" and info["light_intensity"] > 0 and len(info["times"]) == 5
-    assert (out / "centre.mp4").stat().st_size > 0 and (out / "maps.mp4").stat().st_size > 0
+    from export.media import read_video_frames, video_upscale
+
+    up = video_upscale(16)
+    for video, frames in (("centre.mp4", centre), ("maps.mp4", sheets)):  # the videos show the PNG frames
+        decoded = read_video_frames(out / video).astype(np.float32)
+        first = np.asarray(Image.open(frames[0]), np.float32).repeat(up, 0).repeat(up, 1)
+        assert len(decoded) == 5 and decoded.shape[1:3] == first.shape[:2], video
+        assert np.abs(decoded[0] - first).mean() < 4, video
 
     rel = tmp_path / "r"
     args = ["relight", str(svbrdf_run), "--out", str(rel), "--frames", "5", "--size", "16", "--seed", "3"]
@@ -170,4 +177,9 @@ def test_svbrdf_demo_small(tmp_path):
         assert len(list((out / "relit" / light).glob("*.png"))) == 100
     strip = Image.open(out / "strip.png")
     assert strip.size == (2 * 6 * 16, 2 * 5 * 16)  # rows: exemplar, centre, top, left, bottom-right
-    assert (out / "side_by_side.mp4").stat().st_size > 0 and (out / "maps_last_frame.png").exists()
+    from export.media import read_video_frames
+
+    video = read_video_frames(out / "side_by_side.mp4")
+    assert len(video) == 100 and video.shape[2] > video.shape[1]  # exemplar | centre render, side by side
+    maps = np.asarray(Image.open(out / "maps_last_frame.png"))
+    assert maps.shape == (2 * 16, 2 * (5 * 16 + 4 * 2), 3) and maps.std() > 1  # five map sheets, doubled

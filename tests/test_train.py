@@ -143,10 +143,18 @@ def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
 
     import unittest.mock as um
 
+    import jax
+
+    compiled = []  # JAX reports every backend compile with the function's name
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, _, **kw: (
+            compiled.append(kw.get("fun_name")) if event.endswith("backend_compile_duration") else None
+        )
+    )
     with um.patch.object(T, "make_train_step", counting):
         train(spots_gif, tmp_path / "run", tiny_config, progress=False)
-    step = counts[0]
-    assert step._cached._cache_size() == 1
+    assert len(counts) == 1 and tiny_config.iters >= 8  # one step function, many iterations with new times ...
+    assert compiled.count("jit(step)") == 1  # ... compiled once
 
 
 def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
