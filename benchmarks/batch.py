@@ -13,19 +13,17 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 SHARED = ROOT.parent / "shared" / "data" / "exemplars"
 DEFAULT = [SHARED / "rusting_steel.webp", SHARED / "melting_honey.webp", SHARED / "growing_sprouts.webp"]
 
 
 def ray_overhead() -> dict:
-    from pipeline.batch import start_ray
+    from ndae.pipeline.batch import start_ray
 
     tic = time.perf_counter()
     ray = start_ray("local")
@@ -61,7 +59,7 @@ def main() -> None:
         exemplars.append({"name": name, "path": f"{name}{path.suffix}"})
     (src / "batch.json").write_text(json.dumps({"defaults": {"kind": "rgb", "iters": a.iters}, "exemplars": exemplars}))
 
-    from pipeline.batch import Job, plan, run_batch, run_job
+    from ndae.pipeline.batch import Job, plan, run_batch, run_job
 
     jobs = plan(src / "batch.json", {})
     row = {"exemplars": len(jobs), "iters": a.iters, "cpus_per_run": a.cpus_per_run, **ray_overhead()}

@@ -10,17 +10,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ode.layers import conv_valid  # noqa: E402
+from ndae.ode.layers import conv_valid  # noqa: E402
 
 
 def _xla_conv(xp, w):

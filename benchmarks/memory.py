@@ -18,15 +18,14 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from ode.config import preset  # noqa: E402
-from ode.memory import train_bytes  # noqa: E402
+from ndae.ode.config import preset  # noqa: E402
+from ndae.ode.memory import train_bytes  # noqa: E402
 
 CHILD = r"""
 import dataclasses, resource, sys
-from ode.config import preset
-from ode.train import train
+from ndae.ode.config import preset
+from ndae.ode.train import train
 kind, name, size, iters = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 cfg = preset(kind, name)
 cfg = dataclasses.replace(cfg, size=size, **({"crop": size // 2} if kind == "svbrdf" else {})).with_iters(iters)

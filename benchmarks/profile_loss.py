@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
@@ -40,9 +39,8 @@ def main() -> None:
     import jax
     import jax.numpy as jnp
     import speed
-
-    from ode.losses import sliced_wasserstein
-    from ode.sorting import sort_last
+    from ndae.ode.losses import sliced_wasserstein
+    from ndae.ode.sorting import sort_last
 
     s, keys = a.size, jax.random.split(jax.random.PRNGKey(2), a.crops)
     feats = speed._features(a.features)

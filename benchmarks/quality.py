@@ -20,18 +20,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from metrics import non_straightness, realism  # noqa: E402
-from metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
-from metrics.figures import figures  # noqa: E402
-from ode.config import preset  # noqa: E402
-from ode.exemplar import load_exemplar  # noqa: E402
-from ode.features import load_features  # noqa: E402
-from ode.sample import frame_times, load_run, sample_images  # noqa: E402
-from ode.train import train  # noqa: E402
-from pipeline.cli import _positive  # noqa: E402
+from ndae.metrics import non_straightness, realism  # noqa: E402
+from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
+from ndae.metrics.figures import figures  # noqa: E402
+from ndae.ode.config import preset  # noqa: E402
+from ndae.ode.exemplar import load_exemplar  # noqa: E402
+from ndae.ode.features import load_features  # noqa: E402
+from ndae.ode.sample import frame_times, load_run, sample_images  # noqa: E402
+from ndae.ode.train import train  # noqa: E402
+from ndae.pipeline.cli import _positive  # noqa: E402
 
 COLUMNS = [
     *FIGURE_COLUMNS,
@@ -113,8 +110,8 @@ def main() -> None:
             }
         )
         if a.framewise:
-            from export.outdir import OutputFolder
-            from ode.framewise import framewise, load_framewise
+            from ndae.export.outdir import OutputFolder
+            from ndae.ode.framewise import framewise, load_framewise
 
             folder = Path(a.out) / f"{name}_framewise"
             shutil.rmtree(folder, ignore_errors=True)

@@ -34,13 +34,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 REALISTIC_HEAD_SCALE = float(os.environ.get("NDAE_BENCH_HEAD_SCALE", "3.0"))  # 17 steps per -1..5 trajectory here
 
 
 def _features(mode: str):
-    from ode.features import load_features, vgg19_random
+    from ndae.ode.features import load_features, vgg19_random
 
     return load_features("random") if mode == "fallback" else vgg19_random()
 
@@ -49,10 +48,8 @@ def _features(mode: str):
 def _naive_paths():
     """The straightforward code the fast paths replace: XLA's own convolution autodiff and jnp.sort."""
     import jax.numpy as jnp
-
-    import ode.features
-    import ode.layers
-    import ode.losses
+    from ndae import ode
+    from ndae.ode import features, layers, losses  # noqa: F401 (the submodules are patched through ode)
 
     saved = ode.layers.conv_valid, ode.features.conv_valid, ode.losses.sort_last
     ode.layers.conv_valid = ode.features.conv_valid = ode.layers._conv_valid
@@ -66,14 +63,13 @@ def _naive_paths():
 def _model(kind: str, field: str, run: str | None, features: str = "vgg19-shape"):
     import equinox as eqx
     import jax
-
-    from ode.config import preset
-    from ode.projection import make_variant
+    from ndae.ode.config import preset
+    from ndae.ode.projection import make_variant
 
     cfg = preset(kind, "paper")
     variant = make_variant(cfg, _features(features))
     if run:
-        from ode.sample import load_run
+        from ndae.ode.sample import load_run
 
         loaded = load_run(run, features=variant.features)
         return loaded.config, loaded.variant, loaded.model
@@ -157,9 +153,8 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
 
     import jax
     import jax.numpy as jnp
-
-    from ode.projection import make_variant
-    from ode.train import make_optimizer, make_train_step, state_template
+    from ndae.ode.projection import make_variant
+    from ndae.ode.train import make_optimizer, make_train_step, state_template
 
     cfg, variant, model = _model(kind, field, run, features)
     if kind == "svbrdf":  # ``size`` is the crop (ODE) size; frames are twice as large, as in the paper
@@ -196,8 +191,7 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
 def one_synth(kind: str, size: int, field: str, run: str | None, features: str) -> dict:
     import jax
     import numpy as np
-
-    from ode.sample import _trajectory
+    from ndae.ode.sample import _trajectory
 
     cfg, variant, model = _model(kind, field, run)
     times = jax.numpy.asarray(np.linspace(cfg.t_start, cfg.t_end, 100).astype(np.float32))

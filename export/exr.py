@@ -126,7 +126,7 @@ def native_output_captured():
 
 
 def write_manifest(folder: Path, manifest: dict[str, Any]) -> Path:
-    from ode.checkpoint import write_json
+    from ndae.ode.checkpoint import write_json
 
     path = Path(folder) / MANIFEST
     write_json(path, {"format": FORMAT, "format_version": FORMAT_VERSION, **manifest})
@@ -139,7 +139,7 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     path = folder / MANIFEST
     if not path.is_file():
         raise ExportError(f"{path}: missing; not an ndae export folder (make one with `ndae export RUN --out DIR`)")
-    from ode.checkpoint import loads_strict
+    from ndae.ode.checkpoint import loads_strict
 
     try:
         m = loads_strict(path.read_text())
@@ -223,7 +223,8 @@ def mitsuba_fragment(folder: Path, frames: int) -> str:
         '<scene version="3.0.0">\n'
         f"    <!-- ndae: the learnt material at one of the {frames} exported frames. Include this file in a scene,\n"
         '         give a shape <ref id="ndae"/>, and load with mi.load_file(scene, frame="0042") after\n'
-        "         scenes.bsdf.register() (ndae's BSDF plugin); ndae_maps=... points at a moved export folder. -->\n"
+        "         ndae.scenes.bsdf.register() (ndae's BSDF plugin); ndae_maps=... points at a moved export\n"
+        "         folder. -->\n"
         f'    <default name="ndae_maps" value={quoteattr(str(Path(folder).resolve()))}/>\n'
         '    <default name="frame" value="0000"/>\n'
         '    <bsdf type="ndae" id="ndae">\n'

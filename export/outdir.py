@@ -166,8 +166,8 @@ class OutputFolder:
             listed = self.written | {r for r in self.previous if (self.root / r).exists()}
         if not listed and not self.previous:  # nothing written, nothing to remember
             return
-        from ode import __version__
-        from ode.checkpoint import write_json
+        from ndae.ode import __version__
+        from ndae.ode.checkpoint import write_json
 
         body = {
             "format": FORMAT,

@@ -128,7 +128,7 @@ def _read_animation(path: Path) -> list[np.ndarray]:
 
 
 def _read_video(path: Path) -> list[np.ndarray]:
-    from export.media import read_video_frames
+    from ndae.export.media import read_video_frames
 
     try:
         return [_to_float_rgb(f, f"{path}") for f in read_video_frames(path)]

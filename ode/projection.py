@@ -10,8 +10,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
-
-import renderer
+from ndae import renderer
 
 from .features import FeatureNet
 from .losses import LOSSES, range_penalty_l1, range_penalty_l2

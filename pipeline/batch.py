@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ode.exemplar import ANIMATION_SUFFIXES, IMAGE_SUFFIXES, VIDEO_SUFFIXES
+from ndae.ode.exemplar import ANIMATION_SUFFIXES, IMAGE_SUFFIXES, VIDEO_SUFFIXES
 
 FORMAT = "ndae-batch"
 FORMAT_VERSION = 1
@@ -49,7 +49,7 @@ class Job:
 
     def config(self):
         """The run's config: the preset with this job's options, or the config file with its seed / iters."""
-        from ode.config import TrainConfig, configured
+        from ndae.ode.config import TrainConfig, configured
 
         if self.config_file is None:
             return configured(
@@ -174,7 +174,7 @@ def _read_manifest(path: Path) -> tuple[list[dict], dict]:
 
 def state(job: Job, root: Path, export: bool, evaluate: bool) -> str:
     """ "new", "resume" (a checkpoint short of the end), "finish" (trained; outputs missing) or "done"."""
-    from ode.checkpoint import CHECKPOINT, CONFIG, checkpoint_iteration, read_config
+    from ndae.ode.checkpoint import CHECKPOINT, CONFIG, checkpoint_iteration, read_config
 
     folder = root / job.name
     run = folder / "run"
@@ -202,12 +202,12 @@ def state(job: Job, root: Path, export: bool, evaluate: bool) -> str:
 def run_job(job: Job, root: str, export: bool, evaluate: bool) -> dict:
     """Train (or resume), sample, export, evaluate one exemplar into ``root/<name>/``; what a Ray task runs.
     Expected failures come back as ``status: failed`` with their one-line message."""
-    from export.exr import ExportError
-    from ode.checkpoint import RunError
-    from ode.exemplar import ExemplarError
-    from ode.features import WeightsError
-    from ode.solve import StiffODEError
-    from ode.train import NaNLossError, train
+    from ndae.export.exr import ExportError
+    from ndae.ode.checkpoint import RunError
+    from ndae.ode.exemplar import ExemplarError
+    from ndae.ode.features import WeightsError
+    from ndae.ode.solve import StiffODEError
+    from ndae.ode.train import NaNLossError, train
 
     folder = Path(root) / job.name
     folder.mkdir(parents=True, exist_ok=True)
@@ -229,7 +229,7 @@ def run_job(job: Job, root: str, export: bool, evaluate: bool) -> dict:
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
         result.update(status="failed", error=first)
     result["wall_s"] = round(time.perf_counter() - tic, 1)
-    from ode.checkpoint import write_json
+    from ndae.ode.checkpoint import write_json
 
     write_json(folder / RESULT, result)
     return result
@@ -487,7 +487,7 @@ def print_table(summary: dict) -> None:
 
 def check_root(root: Path) -> None:
     """ROOT is new, empty, or a batch root written before (its summary.json says so)."""
-    from ode.checkpoint import loads_strict
+    from ndae.ode.checkpoint import loads_strict
 
     if root.exists() and not root.is_dir():
         raise BatchError(f"--out {root}: is a file, not a folder")
@@ -504,7 +504,7 @@ def check_root(root: Path) -> None:
 
 
 def cmd_batch(a) -> dict:
-    from ode.checkpoint import write_json
+    from ndae.ode.checkpoint import write_json
 
     root = Path(a.out)
     defaults = {"kind": a.kind, "preset": a.preset, "size": a.size, "seed": a.seed, "iters": a.iters}

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from renderer.geometry import NOVEL_LIGHTS
+from ndae.renderer.geometry import NOVEL_LIGHTS
 
 from .commands import intensity, sample_setup, write_sequence
 
@@ -293,9 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_train(a) -> dict:
-    from ode.checkpoint import check_kind
-    from ode.config import configured
-    from ode.train import train
+    from ndae.ode.checkpoint import check_kind
+    from ndae.ode.config import configured
+    from ndae.ode.train import train
 
     if a.resume and (Path(a.out) / "config.json").exists():
         check_kind(Path(a.out), a.kind)
@@ -309,10 +309,10 @@ def cmd_train(a) -> dict:
 
 
 def cmd_sample(a) -> dict:
-    from export.media import video_upscale, write_gif
-    from export.outdir import OutputFolder
-    from ode.checkpoint import write_json
-    from ode.sample import sample_images
+    from ndae.export.media import video_upscale, write_gif
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.checkpoint import write_json
+    from ndae.ode.sample import sample_images
 
     out = OutputFolder.open(a.out, "sample", overwrite=getattr(a, "overwrite", False))
     loaded, size, times = sample_setup(a)
@@ -346,8 +346,8 @@ def cmd_sample(a) -> dict:
 
 def _sample_svbrdf(loaded, size, times, a, out) -> dict:
     """Maps and centre-flash renders: DIR/centre/, DIR/maps/ (sheets D, S, Ru, Rv, N) and their MP4s."""
-    from export.maps import SHEET_ORDER, map_sheets
-    from ode.sample import normals, render_frames, sample_maps
+    from ndae.export.maps import SHEET_ORDER, map_sheets
+    from ndae.ode.sample import normals, render_frames, sample_maps
 
     maps, steps = sample_maps(loaded, size, times, seed=a.seed)
     centre = render_frames(loaded, maps, (0.0, 0.0))
@@ -365,9 +365,9 @@ def _sample_svbrdf(loaded, size, times, a, out) -> dict:
 
 
 def _demo_train(a, kind: str):
-    from ode.checkpoint import CONFIG
-    from ode.config import preset
-    from ode.train import train
+    from ndae.ode.checkpoint import CONFIG
+    from ndae.ode.config import preset
+    from ndae.ode.train import train
 
     exemplar = Path(a.exemplar) if a.exemplar else BUNDLED[kind]
     run = Path(a.out) / "run"
@@ -399,16 +399,15 @@ def _strip(rows, picks):
 
 
 def _save_png(image, path: Path, scale: int) -> None:
+    from ndae.export.media import to_uint8
     from PIL import Image
-
-    from export.media import to_uint8
 
     h, w = image.shape[:2]
     Image.fromarray(to_uint8(image)).resize((w * scale, h * scale), Image.NEAREST).save(path)
 
 
 def cmd_demo(a) -> dict:
-    from export.outdir import OutputFolder
+    from ndae.export.outdir import OutputFolder
 
     tic = time.perf_counter()
     with OutputFolder.open(a.out, "demo", overwrite=a.overwrite) as files:
@@ -417,11 +416,10 @@ def cmd_demo(a) -> dict:
 
 def _demo(a, files, tic: float) -> dict:
     import numpy as np
-
-    from export.media import side_by_side, video_upscale, write_gif, write_mp4, write_png_sequence
-    from ode.checkpoint import write_json
-    from ode.exemplar import load_exemplar
-    from ode.sample import frame_times, load_run, sample_images
+    from ndae.export.media import side_by_side, video_upscale, write_gif, write_mp4, write_png_sequence
+    from ndae.ode.checkpoint import write_json
+    from ndae.ode.exemplar import load_exemplar
+    from ndae.ode.sample import frame_times, load_run, sample_images
 
     from .svbrdf import cmd_relight
 
@@ -533,12 +531,12 @@ def _demo(a, files, tic: float) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from export.exr import ExportError
-    from ode.checkpoint import RunError
-    from ode.exemplar import ExemplarError
-    from ode.features import WeightsError
-    from ode.solve import StiffODEError
-    from ode.train import NaNLossError
+    from ndae.export.exr import ExportError
+    from ndae.ode.checkpoint import RunError
+    from ndae.ode.exemplar import ExemplarError
+    from ndae.ode.features import WeightsError
+    from ndae.ode.solve import StiffODEError
+    from ndae.ode.train import NaNLossError
 
     from .batch import cmd_batch
     from .evaluation import cmd_baseline, cmd_evaluate, cmd_synth

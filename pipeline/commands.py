@@ -6,8 +6,8 @@ from __future__ import annotations
 def sample_setup(a):
     """The run, size and frame times of sample / relight / export (the same defaults, so they produce the same maps
     for the same seed): the exemplar's size and frame count unless --size / --frames say otherwise."""
-    from ode.memory import check_fits, sample_bytes
-    from ode.sample import frame_times, load_run
+    from ndae.ode.memory import check_fits, sample_bytes
+    from ndae.ode.sample import frame_times, load_run
 
     loaded = load_run(a.run)
     cfg = loaded.config
@@ -22,7 +22,7 @@ def sample_setup(a):
 def write_sequence(images, out, sub: str, video: str | None, fps: float) -> None:
     """Numbered PNGs in ``out/sub/`` (an :class:`export.outdir.OutputFolder`) and, if named, an MP4 ``out/video``
     (upscaled to at least 256 px)."""
-    from export.media import video_upscale, write_mp4, write_png_sequence
+    from ndae.export.media import video_upscale, write_mp4, write_png_sequence
 
     write_png_sequence(images, out.sequence(sub, len(images)))
     if video is not None:

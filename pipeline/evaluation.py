@@ -12,8 +12,8 @@ from .commands import sample_setup
 
 
 def cmd_synth(a) -> dict | None:
-    from export.outdir import OutputFolder
-    from scenes.synthetic import MATERIALS, write_dataset
+    from ndae.export.outdir import OutputFolder
+    from ndae.scenes.synthetic import MATERIALS, write_dataset
 
     if a.list or not a.name:
         for name, (_, text) in MATERIALS.items():
@@ -33,8 +33,8 @@ def cmd_synth(a) -> dict | None:
 
 
 def cmd_baseline(a) -> dict:
-    from export.outdir import OutputFolder
-    from ode.framewise import framewise
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.framewise import framewise
 
     with OutputFolder.open(a.out, "baseline", overwrite=a.overwrite) as out:
         info = framewise(
@@ -51,16 +51,16 @@ def _method_frames(run: Path):
     """(kind, label, frames (N, S, S, 3), times in [0, 1], a function light -> frames for svBRDF runs, size)."""
     import argparse
 
-    from ode.checkpoint import read_config
+    from ndae.ode.checkpoint import read_config
 
     meta = read_config(run)
     if meta.get("kind") == "framewise":
-        from ode.framewise import load_framewise
+        from ndae.ode.framewise import load_framewise
 
         info, frames = load_framewise(run)
         times = np.asarray(info["exemplar_times"])
         return "framewise", "frame-wise (Gatys-style)", frames, times, None, info["size"]
-    from ode.sample import render_frames, sample_images, sample_maps
+    from ndae.ode.sample import render_frames, sample_images, sample_maps
 
     loaded, size, times = sample_setup(argparse.Namespace(run=str(run), size=None, frames=None))
     cfg = loaded.config
@@ -78,13 +78,13 @@ def cmd_evaluate(a) -> dict:
     exemplar's own non-straightness, and for svBRDF runs realism under novel flashes against ground truth."""
     from functools import cache
 
-    from export.outdir import check_output_file
-    from metrics import non_straightness, realism
-    from metrics.figures import DESCRIPTIONS, figures
-    from ode.checkpoint import write_json
-    from ode.exemplar import MAX_FRAMES, load_exemplar
-    from ode.features import load_features
-    from renderer.geometry import LIGHTS, NOVEL_LIGHTS
+    from ndae.export.outdir import check_output_file
+    from ndae.metrics import non_straightness, realism
+    from ndae.metrics.figures import DESCRIPTIONS, figures
+    from ndae.ode.checkpoint import write_json
+    from ndae.ode.exemplar import MAX_FRAMES, load_exemplar
+    from ndae.ode.features import load_features
+    from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
     out = check_output_file(a.out, "ndae-metrics", overwrite=a.overwrite)
     if a.relit_gt:  # bad input fails before any sampling
@@ -159,7 +159,7 @@ def cmd_evaluate(a) -> dict:
 
 
 def _print_table(result: dict) -> None:
-    from metrics.figures import COLUMNS as FIGURE_COLUMNS
+    from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS
 
     cols = [
         ("method", "method"),

@@ -25,10 +25,8 @@ def export_maps(
 ) -> tuple[dict, int]:
     """Sample the run's maps and write them into the output folder ``out`` as ``sub/frame_NNNN.exr`` +
     ``sub/manifest.json`` (and ``sub/ndae_bsdf.xml``, a Mitsuba fragment); returns (manifest, steps)."""
-    from tqdm import tqdm
-
-    import renderer
-    from export.exr import (
+    from ndae import renderer
+    from ndae.export.exr import (
         CHANNELS,
         MANIFEST,
         MITSUBA_FRAGMENT,
@@ -38,8 +36,9 @@ def export_maps(
         write_manifest,
         write_png_maps,
     )
-    from ode import __version__
-    from ode.sample import normals, sample_maps
+    from ndae.ode import __version__
+    from ndae.ode.sample import normals, sample_maps
+    from tqdm import tqdm
 
     at = lambda name: out.path(f"{sub}/{name}" if sub else name)
     maps, steps = sample_maps(loaded, size, times, seed=seed)
@@ -113,8 +112,8 @@ def export_maps(
 
 def cmd_export(a) -> dict:
     """One EXR per frame (named channels) and a manifest; any size and frame count."""
-    from export.outdir import OutputFolder
-    from ode.sample import require_svbrdf
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.sample import require_svbrdf
 
     out = OutputFolder.open(a.out, "export", overwrite=a.overwrite)
     loaded, size, times = sample_setup(a)
@@ -132,10 +131,10 @@ def cmd_export(a) -> dict:
 def cmd_relight(a) -> dict:
     """Novel-flash renders of exactly the maps `ndae sample` produces for the same seed, size and frames, by the
     in-house renderer or by Mitsuba from the exported EXR maps; the same folder layout either way."""
-    from export.outdir import OutputFolder
-    from ode.checkpoint import write_json
-    from ode.sample import render_frames, require_svbrdf, sample_maps
-    from renderer.geometry import parse_light, rotating_lights
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.checkpoint import write_json
+    from ndae.ode.sample import render_frames, require_svbrdf, sample_maps
+    from ndae.renderer.geometry import parse_light, rotating_lights
 
     lights = [parse_light(spec) for spec in a.light]  # bad specs fail before any work
     out = OutputFolder.open(a.out, "relight", overwrite=getattr(a, "overwrite", False))
@@ -160,7 +159,7 @@ def cmd_relight(a) -> dict:
             for name, path in named:
                 write_sequence(render_frames(loaded, maps, path), out, name, f"{name}.mp4", a.fps)
         else:
-            from scenes.variants import pick_variant
+            from ndae.scenes.variants import pick_variant
 
             info["variant"] = pick_variant(a.variant)
             manifest, steps = export_maps(loaded, size, times, a.seed, out, "exr", progress=False)
@@ -183,10 +182,9 @@ def cmd_relight(a) -> dict:
 
 def _mitsuba_flash(out, manifest: dict, named, spp: int, fps: float) -> float:
     """Render every exported frame under every light with Mitsuba; returns seconds per rendered frame."""
+    from ndae.export.exr import read_frame
+    from ndae.scenes.flash import FlashSequence, tonemap
     from tqdm import tqdm
-
-    from export.exr import read_frame
-    from scenes.flash import FlashSequence, tonemap
 
     folder = out.root / "exr"
     frames = [read_frame(folder / f["file"]) for f in manifest["frames"]]
@@ -249,14 +247,14 @@ def _parse_res(spec: str | None, default: tuple[int, int] | None) -> tuple[int, 
 def _frames_of(source: Path, a) -> tuple[Path, dict]:
     """An export folder to render from: ``source`` itself if it holds a manifest, else a run exported next to
     the output (``<out>_maps/``) at --size / --frames / --seed."""
-    from export.exr import MANIFEST, ExportError, read_manifest
-    from ode.sample import require_svbrdf
+    from ndae.export.exr import MANIFEST, ExportError, read_manifest
+    from ndae.ode.sample import require_svbrdf
 
     if (source / MANIFEST).exists():
         return source, read_manifest(source)
     if not (source / "config.json").exists():
         raise ExportError(f"{source}: neither an ndae export folder (no {MANIFEST}) nor a run folder (no config.json)")
-    from export.outdir import OutputFolder
+    from ndae.export.outdir import OutputFolder
 
     a.run = str(source)
     folder = Path(a.out).with_suffix("")
@@ -271,13 +269,12 @@ def _frames_of(source: Path, a) -> tuple[Path, dict]:
 def cmd_render(a) -> dict:
     """Mitsuba renders over time of a run or an export folder: the flat flash-lit sample, or the teaser scene;
     MP4 + GIF + a triptych (start, middle, end)."""
+    from ndae.export.exr import read_frame
+    from ndae.export.media import write_gif, write_mp4
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.checkpoint import write_json
+    from ndae.scenes.variants import pick_variant
     from tqdm import tqdm
-
-    from export.exr import read_frame
-    from export.media import write_gif, write_mp4
-    from export.outdir import OutputFolder
-    from ode.checkpoint import write_json
-    from scenes.variants import pick_variant
 
     out = Path(a.out)
     if out.suffix.lower() != ".mp4":
@@ -297,8 +294,8 @@ def cmd_render(a) -> dict:
     frames = [read_frame(folder / manifest["frames"][i]["file"]) for i in np.unique(picks)]  # damaged: fail now
     frames = dict(zip(np.unique(picks).tolist(), frames))
     if scene_file is not None or a.mesh:
-        from scenes.teaser import srgb
-        from scenes.user import load_mesh_scene, load_user_scene
+        from ndae.scenes.teaser import srgb
+        from ndae.scenes.user import load_mesh_scene, load_user_scene
 
         first = frames[int(picks[0])]
         if a.mesh:
@@ -312,15 +309,15 @@ def cmd_render(a) -> dict:
         encode = srgb
         render = lambda maps, i: scene.render(maps, seed=i)
     elif a.scene == "teaser":
-        from scenes.teaser import TeaserSequence, srgb
+        from ndae.scenes.teaser import TeaserSequence, srgb
 
         res = _parse_res(a.res, (160, 90) if scalar else (384, 216))
         spp = a.spp or (4 if scalar else 32)
         scene, encode = TeaserSequence(size, res, spp), srgb
         render = lambda maps, i: scene.render(maps, seed=i)
     else:
-        from renderer.geometry import parse_light
-        from scenes.flash import FlashSequence, tonemap
+        from ndae.renderer.geometry import parse_light
+        from ndae.scenes.flash import FlashSequence, tonemap
 
         res = _parse_res(a.res, (size, size))
         if res[0] != res[1]:
@@ -337,9 +334,8 @@ def cmd_render(a) -> dict:
             rendered[int(i)] = encode(render(frames[int(i)], int(i)))
     seconds = time.perf_counter() - tic
     images = np.stack([rendered[int(i)] for i in picks])
+    from ndae.export.media import to_uint8
     from PIL import Image
-
-    from export.media import to_uint8
 
     thirds = images[[0, len(images) // 2, len(images) - 1]]
     gap = np.ones((res[1], 4, 3), np.float32)

@@ -11,11 +11,11 @@ def cmd_view(a) -> dict:
     """Write the viewer folder: from an export folder its maps; from an svBRDF run the same maps as `ndae export`
     with the same --size / --frames / --seed (kept in DIR/export/, EXR + 8-bit PNG maps); from an RGB run a frame
     player of the same frames as `ndae sample`. With --serve, serve it until Ctrl-C."""
-    from export.exr import MANIFEST, ExportError, read_manifest
-    from export.outdir import OutputFolder
-    from viewer.build import MANIFEST as VIEW_MANIFEST
-    from viewer.build import build_rgb, build_svbrdf, read_view
-    from viewer.serve import serve
+    from ndae.export.exr import MANIFEST, ExportError, read_manifest
+    from ndae.export.outdir import OutputFolder
+    from ndae.viewer.build import MANIFEST as VIEW_MANIFEST
+    from ndae.viewer.build import build_rgb, build_svbrdf, read_view
+    from ndae.viewer.serve import serve
 
     source = Path(a.source)
     if not source.is_dir():
@@ -42,7 +42,7 @@ def cmd_view(a) -> dict:
         with out:
             view = build_svbrdf(source, manifest, out, title=source.name, frames=a.frames)
     else:
-        from ode.sample import sample_images
+        from ndae.ode.sample import sample_images
 
         from .svbrdf import export_maps
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from renderer.brdf import ALPHA_MIN  # the same clamp as the JAX renderer
+from ndae.renderer.brdf import ALPHA_MIN  # the same clamp as the JAX renderer
 
 P_SPEC_RANGE = (0.1, 0.9)
 _REGISTERED: set[str] = set()
@@ -43,8 +43,7 @@ def _frame_textures(maps: str, filter_type: str, props) -> dict:
     """The five textures of one exported frame (``maps``: a frame_NNNN.exr of ``ndae export``, resolved like any
     Mitsuba file name), with an optional ``uv_scale``."""
     import mitsuba as mi
-
-    from export.exr import read_frame
+    from ndae.export.exr import read_frame
 
     from .flash import ndae_bsdf
 

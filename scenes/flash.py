@@ -9,9 +9,8 @@ bitmap row 0 is texture v = 0 (the bottom), ndae's row 0 is the top, so maps are
 from __future__ import annotations
 
 import numpy as np
-
-import renderer
-from renderer.geometry import FOV_DEG, HALF_EXTENT
+from ndae import renderer
+from ndae.renderer.geometry import FOV_DEG, HALF_EXTENT
 
 
 def texture(array: np.ndarray, filter_type: str = "nearest") -> dict:

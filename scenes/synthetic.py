@@ -21,8 +21,7 @@ import json
 from collections.abc import Callable
 
 import numpy as np
-
-from renderer.geometry import LIGHTS, NOVEL_LIGHTS
+from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
 NOVEL = {k: LIGHTS[k] for k in NOVEL_LIGHTS}
 INTENSITY = 1.5
@@ -98,8 +97,7 @@ MATERIALS: dict[str, tuple[Callable, str]] = {
 def material_maps(name: str, size: int, times: np.ndarray, seed: int = 0) -> list[dict[str, np.ndarray]]:
     """The true maps (diffuse, specular, roughness, height, normal) of a material at times in [0, 1]."""
     import jax.numpy as jnp
-
-    from renderer import height_to_normal
+    from ndae.renderer import height_to_normal
 
     if name not in MATERIALS:
         raise ValueError(f"unknown synthetic material '{name}' (have: {', '.join(MATERIALS)})")
@@ -113,8 +111,7 @@ def material_maps(name: str, size: int, times: np.ndarray, seed: int = 0) -> lis
 
 def render_jax(maps: dict[str, np.ndarray], light, intensity: float) -> np.ndarray:
     import jax.numpy as jnp
-
-    import renderer
+    from ndae import renderer
 
     m = renderer.SvbrdfMaps(*(jnp.asarray(maps[k]) for k in ("diffuse", "specular", "roughness", "height")))
     return np.asarray(renderer.render(m, renderer.frame_points(maps["diffuse"].shape[0]), light, intensity))
@@ -126,10 +123,9 @@ def write_dataset(
     """Render and write a synthetic material (layout in the module docstring) into the output folder ``out`` (an
     :class:`export.outdir.OutputFolder`). Renders use Mitsuba (the ``ndae`` plugin, one sample at each pixel centre)
     where available, else renderer/; both agree to ~1e-6 (tests)."""
+    from ndae.export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest
+    from ndae.export.media import write_png_sequence
     from tqdm import tqdm
-
-    from export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest
-    from export.media import write_png_sequence
 
     from .flash import tonemap
 

@@ -184,7 +184,7 @@ class SceneSequence:
 
 
 def _write_placeholder(maps: dict[str, np.ndarray], folder: Path) -> None:
-    from export.exr import write_frame
+    from ndae.export.exr import write_frame
 
     write_frame(folder / "frame.exr", maps)
 

@@ -11,14 +11,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenes.teaser import parametric_mesh  # noqa: E402
+from ndae.scenes.teaser import parametric_mesh  # noqa: E402
 
 SCENE = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="5"/></integrator>

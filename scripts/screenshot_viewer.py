@@ -7,11 +7,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from viewer import browser  # noqa: E402
+from ndae.viewer import browser  # noqa: E402
 
 
 def main() -> None:

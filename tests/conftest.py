@@ -46,8 +46,8 @@ def spots_gif(tmp_path) -> Path:
 
 @pytest.fixture
 def tiny_config():
-    from ode.config import PhaseConfig, preset
-    from ode.unet import UNetConfig
+    from ndae.ode.config import PhaseConfig, preset
+    from ndae.ode.unet import UNetConfig
 
     return dataclasses.replace(
         preset("rgb", "quick"),
@@ -65,9 +65,9 @@ def tiny_config():
 @pytest.fixture(scope="session")
 def trained_run(tmp_path_factory):
     """One tiny trained RGB run shared by the sampling and CLI tests (training is the slow part)."""
-    from ode.config import PhaseConfig, preset
-    from ode.train import train
-    from ode.unet import UNetConfig
+    from ndae.ode.config import PhaseConfig, preset
+    from ndae.ode.train import train
+    from ndae.ode.unet import UNetConfig
 
     root = tmp_path_factory.mktemp("trained")
     frames = growing_spots()
@@ -92,9 +92,9 @@ def trained_run(tmp_path_factory):
 @pytest.fixture(scope="session")
 def svbrdf_run(tmp_path_factory):
     """One tiny trained svBRDF run (both phases) shared by the svBRDF, export and Mitsuba tests."""
-    from ode.config import PhaseConfig, preset
-    from ode.train import train
-    from ode.unet import UNetConfig
+    from ndae.ode.config import PhaseConfig, preset
+    from ndae.ode.train import train
+    from ndae.ode.unet import UNetConfig
 
     root = tmp_path_factory.mktemp("svbrdf")
     cfg = dataclasses.replace(

@@ -102,7 +102,7 @@ def mutated_json(draw, original: Any) -> str:
 
 
 def real_config() -> dict:
-    from ode.config import preset
+    from ndae.ode.config import preset
 
     return {
         **preset("rgb", "quick").to_dict(),
@@ -126,7 +126,7 @@ def tiny_maps(size: int = 4) -> dict[str, np.ndarray]:
 
 
 def real_export(folder: Path) -> dict:
-    from export.exr import frame_name, write_frame, write_manifest
+    from ndae.export.exr import frame_name, write_frame, write_manifest
 
     folder.mkdir(parents=True, exist_ok=True)
     for i in range(2):
@@ -146,12 +146,12 @@ def real_export(folder: Path) -> dict:
 def real_checkpoint() -> tuple[bytes, Any]:
     """A tiny RGB run's checkpoint bytes and the structure they are read into."""
 
-    from ode.checkpoint import save_checkpoint
-    from ode.config import PhaseConfig, preset
-    from ode.features import random_multiscale
-    from ode.projection import make_variant
-    from ode.train import make_optimizer, state_template
-    from ode.unet import UNetConfig
+    from ndae.ode.checkpoint import save_checkpoint
+    from ndae.ode.config import PhaseConfig, preset
+    from ndae.ode.features import random_multiscale
+    from ndae.ode.projection import make_variant
+    from ndae.ode.train import make_optimizer, state_template
+    from ndae.ode.unet import UNetConfig
 
     cfg = dataclasses.replace(
         preset("rgb", "quick"),
@@ -269,7 +269,7 @@ def _write_image(path: Path, mode: str, w: int, h: int, seed: int) -> None:
 
 
 def target_exemplar(fx: Fixtures) -> Callable:
-    from ode.exemplar import ExemplarError, load_exemplar
+    from ndae.ode.exemplar import ExemplarError, load_exemplar
 
     @st.composite
     def case(draw):
@@ -306,7 +306,7 @@ def target_exemplar(fx: Fixtures) -> Callable:
 
 
 def target_config(fx: Fixtures) -> Callable:
-    from ode.checkpoint import RunError, load_config
+    from ndae.ode.checkpoint import RunError, load_config
 
     def check(text: str) -> None:
         run = _fresh(fx)
@@ -325,7 +325,7 @@ def target_config(fx: Fixtures) -> Callable:
 def target_manifest(fx: Fixtures) -> Callable:
     import shutil
 
-    from export.exr import ExportError, read_manifest
+    from ndae.export.exr import ExportError, read_manifest
 
     def check(text: str) -> None:
         folder = _fresh(fx)
@@ -343,7 +343,7 @@ def target_manifest(fx: Fixtures) -> Callable:
 
 
 def target_checkpoint(fx: Fixtures) -> Callable:
-    from ode.checkpoint import RunError, load_checkpoint
+    from ndae.ode.checkpoint import RunError, load_checkpoint
 
     def check(data: bytes) -> None:
         p = _fresh(fx) / "checkpoint.ndae"
@@ -359,7 +359,7 @@ def target_checkpoint(fx: Fixtures) -> Callable:
 
 
 def target_exr(fx: Fixtures) -> Callable:
-    from export.exr import ExportError, read_frame
+    from ndae.export.exr import ExportError, read_frame
 
     def check(data: bytes) -> None:
         p = _fresh(fx) / "frame_0000.exr"
@@ -377,7 +377,7 @@ def target_exr(fx: Fixtures) -> Callable:
 def target_pickle(fx: Fixtures) -> Callable:
     """Damaged real torch files, and crafted pickles whose globals (one of them ``tripwire``) are called through
     GLOBAL, STACK_GLOBAL or INST: only the allowed globals may resolve, and nothing else may run."""
-    from ode.torch_weights import load_state_dict
+    from ndae.ode.torch_weights import load_state_dict
 
     names = [
         ("tests.fuzzing", "tripwire"),

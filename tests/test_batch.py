@@ -12,17 +12,16 @@ import jax
 import numpy as np
 import pytest
 from conftest import growing_spots
+from ndae.pipeline.batch import BatchError, plan
+from ndae.pipeline.cli import main
 from PIL import Image
-
-from pipeline.batch import BatchError, plan
-from pipeline.cli import main
 
 ray = pytest.importorskip("ray")
 
 
 def tiny_config(path):
-    from ode.config import PhaseConfig, preset
-    from ode.unet import UNetConfig
+    from ndae.ode.config import PhaseConfig, preset
+    from ndae.ode.unet import UNetConfig
 
     cfg = dataclasses.replace(
         preset("rgb", "quick"),
@@ -89,7 +88,7 @@ def test_plan_reads_folders_and_manifests_and_refuses_what_it_cannot_tell(source
 def test_batch_retries_a_killed_worker_skips_finished_runs_and_isolates_bad_input(
     source, tmp_path, monkeypatch, capsys
 ):
-    from ode.sample import load_run
+    from ndae.ode.sample import load_run
 
     root = tmp_path / "out"
     monkeypatch.setenv("NDAE_BATCH_TEST_EXIT_AFTER", "killed:4")  # its first task exits after 4 iterations

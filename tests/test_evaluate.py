@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL
+from ndae.metrics import non_straightness, realism
+from ndae.pipeline.cli import main
 from PIL import Image
-
-from metrics import non_straightness, realism
-from pipeline.cli import main
 
 
 def identity(x):
@@ -40,7 +39,7 @@ def test_realism_is_zero_for_identical_frames():
 
 
 def _fake_framewise_run(folder, frames, times):
-    from export.media import write_png_sequence
+    from ndae.export.media import write_png_sequence
 
     write_png_sequence(frames, [folder / "frames" / f"frame_{i:04d}.png" for i in range(len(frames))])
     (folder / "config.json").write_text(
@@ -58,7 +57,7 @@ def _fake_framewise_run(folder, frames, times):
 def test_evaluate_penalises_a_sequence_shuffled_in_time(tmp_path, capsys):
     """The exemplar itself as a 'method' (in order) against the same frames shuffled in time: realism to the
     same-time frame and coherence both get worse."""
-    from ode.exemplar import load_exemplar
+    from ndae.ode.exemplar import load_exemplar
 
     ex = load_exemplar(RUSTING_STEEL, 32, 30, 0.0, 1.0)
     order = np.random.default_rng(0).permutation(len(ex.frames))
@@ -95,8 +94,8 @@ def test_evaluate_penalises_a_sequence_shuffled_in_time(tmp_path, capsys):
 
 
 def test_synth_layout_and_ground_truth_consistency(tmp_path, capsys):
-    from export.exr import read_frame, read_manifest
-    from scenes.synthetic import INTENSITY, NOVEL, render_jax
+    from ndae.export.exr import read_frame, read_manifest
+    from ndae.scenes.synthetic import INTENSITY, NOVEL, render_jax
 
     assert main(["synth", "--list"]) == 0
     listed = capsys.readouterr().out
@@ -120,7 +119,7 @@ def test_synth_layout_and_ground_truth_consistency(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", ["varnish", "patina"])
 def test_synthetic_processes_change_the_right_way(name):
-    from scenes.synthetic import material_maps
+    from ndae.scenes.synthetic import material_maps
 
     a, b = material_maps(name, 32, np.array([0.0, 1.0]))
     assert b["specular"].mean() < a["specular"].mean() - 0.2  # highlights fade in both

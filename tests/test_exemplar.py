@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL, growing_spots
+from ndae.ode.exemplar import ExemplarError, load_exemplar, resample_indices
 from PIL import Image
-
-from ode.exemplar import ExemplarError, load_exemplar, resample_indices
 
 
 def _write_folder(folder, frames, suffix=".png", mode=None):
@@ -91,7 +90,7 @@ def test_rgba_alpha_composited(tmp_path):
 
 
 def test_mp4(tmp_path):
-    from export.media import write_mp4
+    from ndae.export.media import write_mp4
 
     frames = growing_spots(6, 32)
     p = tmp_path / "v.mp4"

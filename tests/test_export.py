@@ -6,9 +6,8 @@ import json
 
 import numpy as np
 import pytest
-
-from export.exr import CHANNELS, ExportError, read_frame, read_manifest
-from pipeline.cli import main
+from ndae.export.exr import CHANNELS, ExportError, read_frame, read_manifest
+from ndae.pipeline.cli import main
 
 
 def _read_exr_independently(path):
@@ -44,7 +43,7 @@ def exported(svbrdf_run, tmp_path_factory):
 
 
 def test_exr_channels_sizes_ranges_and_manifest(exported, svbrdf_run, tmp_path):
-    from ode.sample import load_run, normals, sample_maps
+    from ndae.ode.sample import load_run, normals, sample_maps
 
     m = json.loads((exported / "manifest.json").read_text())
     assert m["format_version"] == 1 and m["channels"] == list(CHANNELS) and m["size"] == 16
@@ -122,9 +121,8 @@ def test_export_errors(trained_run, exported, tmp_path, capsys):
 
 @pytest.mark.parametrize("variant", ["llvm_ad_rgb", "scalar_rgb"])
 def test_mitsuba_relight_matches_jax_relight(svbrdf_run, tmp_path, variant):
+    from ndae.scenes.variants import pick_variant
     from PIL import Image
-
-    from scenes.variants import pick_variant
 
     try:
         pick_variant(variant)
@@ -169,7 +167,7 @@ def test_mitsuba_relight_matches_jax_relight(svbrdf_run, tmp_path, variant):
 
 
 def test_render_teaser_and_flash_scenes(exported, tmp_path):
-    from export.media import read_video_frames
+    from ndae.export.media import read_video_frames
 
     out = tmp_path / "teaser.mp4"
     assert (

@@ -12,12 +12,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import ode.features as features_mod
-import ode.losses as losses_mod
-from ode.features import random_multiscale, vgg19_random
-from ode.layers import _conv_valid
-from ode.sorting import sort_last
+from ndae.ode import features as features_mod
+from ndae.ode import losses as losses_mod
+from ndae.ode.features import random_multiscale, vgg19_random
+from ndae.ode.layers import _conv_valid
+from ndae.ode.sorting import sort_last
 
 
 @pytest.mark.parametrize("shape", [(7,), (3, 50), (2, 4, 33)])

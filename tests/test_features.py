@@ -12,10 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL
+from ndae.ode import features as F
+from ndae.ode.torch_weights import UnsafePickleError, load_state_dict
 from torch_format import write_legacy, write_zip
-
-from ode import features as F
-from ode.torch_weights import UnsafePickleError, load_state_dict
 
 
 def _small_sd():
@@ -137,9 +136,8 @@ def test_fallback_features_synthesise_texture_structure():
     """Optimising an image from noise against one exemplar frame with the fallback features gives blobs at the
     exemplar's scale (correlation length within 2x of the exemplar's), not coloured noise (length ~1 px)."""
     import optax
-
-    from ode.exemplar import load_exemplar
-    from ode.losses import sliced_wasserstein
+    from ndae.ode.exemplar import load_exemplar
+    from ndae.ode.losses import sliced_wasserstein
 
     size = 48
     ex = load_exemplar(RUSTING_STEEL, size, 100, 0.0, 5.0)
@@ -174,7 +172,7 @@ def test_fallback_features_synthesise_texture_structure():
 
 
 def _steel(size=32):
-    from ode.exemplar import load_exemplar
+    from ndae.ode.exemplar import load_exemplar
 
     return load_exemplar(RUSTING_STEEL, size, 100, 0.0, 5.0).frames
 
@@ -200,7 +198,7 @@ def test_exemplar_pca_is_whitened_seeded_and_shaped():
 def test_exemplar_pca_sees_per_pixel_noise_better_than_random_filters():
     """Relative to the exemplar's own change over time (frame 0 vs frame 50), per-pixel noise of std 0.05 on frame 0
     costs the SWD at least 1.5x more under the exemplar-PCA features than under the random ones (measured: 2x)."""
-    from ode.losses import sliced_wasserstein
+    from ndae.ode.losses import sliced_wasserstein
 
     frames = _steel()
     clean = jnp.asarray(frames[0])

@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL
-
-from metrics.figures import (
+from ndae.metrics.figures import (
     change,
     colour_path,
     colour_stats,
@@ -21,7 +20,7 @@ from metrics.figures import (
 
 @pytest.fixture(scope="module")
 def steel() -> np.ndarray:
-    from ode.exemplar import load_exemplar
+    from ndae.ode.exemplar import load_exemplar
 
     return load_exemplar(RUSTING_STEEL, 64, 99, 0.0, 1.0).frames.astype(np.float64)
 

@@ -5,8 +5,14 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-from ode.losses import gram, gram_loss, range_penalty_l1, range_penalty_l2, sliced_wasserstein, sliced_wasserstein_layer
+from ndae.ode.losses import (
+    gram,
+    gram_loss,
+    range_penalty_l1,
+    range_penalty_l2,
+    sliced_wasserstein,
+    sliced_wasserstein_layer,
+)
 
 
 def test_swd_zero_for_same_distribution_and_permutation_invariant():

@@ -8,11 +8,9 @@ import pytest
 
 mi = pytest.importorskip("mitsuba")
 import jax.numpy as jnp
-
-import renderer
-import scenes.bsdf
-from scenes.flash import render_flash
-from scenes.variants import pick_variant
+from ndae import renderer, scenes
+from ndae.scenes.flash import render_flash
+from ndae.scenes.variants import pick_variant
 
 LIGHTS = [(0.0, 0.0), (0.0, 0.6), (-0.5, 0.0), (0.5, -0.5)]
 INTENSITY = 1.3

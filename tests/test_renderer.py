@@ -8,8 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import renderer as r
+from ndae import renderer as r
 
 
 def _maps(h, w, diffuse=0.5, specular=0.04, au=0.3, av=0.3, height=None):

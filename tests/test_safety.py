@@ -17,9 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ndae.pipeline.cli import main
 from PIL import Image
-
-from pipeline.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))
 import fuzzing  # noqa: E402
@@ -327,7 +326,7 @@ def test_failed_command_on_a_new_folder_leaves_nothing(tmp_path, capsys):
 
 
 def test_second_trainer_on_a_run_is_refused_and_a_stale_lock_taken_over(trained_run, tmp_path, capsys):
-    from ode.checkpoint import RunLock
+    from ndae.ode.checkpoint import RunLock
 
     run, gif = trained_run
     copy = _run_copy(tmp_path, run)
@@ -346,7 +345,7 @@ def test_second_trainer_on_a_run_is_refused_and_a_stale_lock_taken_over(trained_
 
 
 def test_a_new_run_starts_in_a_folder_left_by_a_start_killed_early(spots_gif, tiny_config, tmp_path):
-    from ode.train import train
+    from ndae.ode.train import train
 
     out = tmp_path / "r"
     out.mkdir()
@@ -358,7 +357,7 @@ def test_a_new_run_starts_in_a_folder_left_by_a_start_killed_early(spots_gif, ti
 
 
 def test_resume_appends_to_the_log_without_rewriting_it(trained_run, tmp_path):
-    from ode.checkpoint import truncate_log
+    from ndae.ode.checkpoint import truncate_log
 
     log = tmp_path / "log.jsonl"
     log.write_text("".join(json.dumps({"iter": i}) + "\n" for i in range(5)))
@@ -373,9 +372,9 @@ def test_resume_appends_to_the_log_without_rewriting_it(trained_run, tmp_path):
 
 KILL_SCRIPT = r"""
 import dataclasses, sys
-from ode.config import PhaseConfig, preset
-from ode.train import train
-from ode.unet import UNetConfig
+from ndae.ode.config import PhaseConfig, preset
+from ndae.ode.train import train
+from ndae.ode.unet import UNetConfig
 cfg = dataclasses.replace(preset("rgb", "quick"), size=16, frames=12, unet=UNetConfig(channels=4, widths=(8, 16),
                           attention=False), phases=(PhaseConfig("global", 40, 3),), eval_every=20, checkpoint_every=3,
                           features="random", lr=5e-3)
@@ -421,7 +420,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_parameters(spots_gif
         f.write('{"iter": 39, "lo')
     subprocess.run(cmd(out, "1"), check=True, env=env, capture_output=True)
     assert not list(out.glob("*.tmp"))
-    from ode.sample import load_run
+    from ndae.ode.sample import load_run
 
     a, b = load_run(tmp_path / "whole"), load_run(out)
     assert a.iteration == b.iteration == 40
@@ -446,8 +445,7 @@ def _logged(run: Path) -> int:
 
 def test_video_encoding_does_not_fork_a_multithreaded_process(tmp_path):
     import jax.numpy as jnp
-
-    from export.media import read_video_frames, write_mp4
+    from ndae.export.media import read_video_frames, write_mp4
 
     jnp.ones(3).block_until_ready()  # JAX's threads are running
     frames = np.linspace(0, 1, 4 * 8 * 8 * 3, dtype=np.float32).reshape(4, 8, 8, 3)
@@ -458,7 +456,7 @@ def test_video_encoding_does_not_fork_a_multithreaded_process(tmp_path):
 
 
 def test_the_exr_librarys_own_messages_do_not_leak(tmp_path, capfd):
-    from export.exr import ExportError, read_frame, write_frame
+    from ndae.export.exr import ExportError, read_frame, write_frame
 
     write_frame(tmp_path / "a.exr", fuzzing.tiny_maps())
     (tmp_path / "b.exr").write_bytes((tmp_path / "a.exr").read_bytes()[:700])
@@ -469,8 +467,8 @@ def test_the_exr_librarys_own_messages_do_not_leak(tmp_path, capfd):
 
 
 def test_memory_guard_names_the_estimate_and_the_largest_size():
-    from ode.config import preset
-    from ode.memory import MemoryGuardError, check_fits, train_bytes
+    from ndae.ode.config import preset
+    from ndae.ode.memory import MemoryGuardError, check_fits, train_bytes
 
     cfg = preset("rgb", "quick")
     assert 1.26e9 < train_bytes(cfg) < 3e9  # measured peak at 32^2: 1.26 GB (benchmarks/memory.py)

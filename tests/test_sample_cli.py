@@ -8,11 +8,10 @@ import sys
 
 import numpy as np
 import pytest
+from ndae.export.media import read_video_frames
+from ndae.ode.sample import frame_times, load_run, sample_images
+from ndae.pipeline.cli import main
 from PIL import Image
-
-from export.media import read_video_frames
-from ode.sample import frame_times, load_run, sample_images
-from pipeline.cli import main
 
 
 def test_sample_any_size_and_deterministic(trained_run):
@@ -77,7 +76,7 @@ def test_cli_default_frame_count_is_the_exemplars(trained_run, tmp_path):
 
 def _cli(args, tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args],
+        [sys.executable, "-m", "ndae.pipeline.cli", *args],
         capture_output=True,
         text=True,
         cwd=tmp_path,

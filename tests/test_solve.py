@@ -7,9 +7,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from ode.solve import StiffODEError, check_solve, solve
-from ode.unet import UNet, UNetConfig
+from ndae.ode.solve import StiffODEError, check_solve, solve
+from ndae.ode.unet import UNet, UNetConfig
 
 
 def test_linear_ode_matches_closed_form():
@@ -67,7 +66,7 @@ def test_solve_commutes_with_rolls():
 
 def test_kinetic_energy_closed_forms():
     """Constant velocity c: energy c^2 (t1 - t0). Linear decay dz/dt = -z: mean(z0^2) (1 - e^{-2T}) / 2."""
-    from ode.solve import solve_kinetic
+    from ndae.ode.solve import solve_kinetic
 
     z0 = jnp.asarray(np.random.default_rng(0).normal(size=(4, 4, 2)), jnp.float32)
     z1, e, _, ok = solve_kinetic(lambda t, z: jnp.full_like(z, 0.5), z0, 0.0, 2.0, rtol=1e-6, atol=1e-6)

@@ -9,14 +9,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from ndae import renderer
+from ndae.ode.config import preset, with_brdf
+from ndae.ode.features import load_features
+from ndae.ode.projection import SVBRDFVariant, make_variant, map_channels
+from ndae.ode.unet import UNetConfig
+from ndae.pipeline.cli import main
 from PIL import Image
-
-import renderer
-from ode.config import preset, with_brdf
-from ode.features import load_features
-from ode.projection import SVBRDFVariant, make_variant, map_channels
-from ode.unet import UNetConfig
-from pipeline.cli import main
 
 
 def _latent(size, diffuse, specular, au, av, height=0.0, brdf="anisotropic", free=9):
@@ -101,7 +100,7 @@ def test_config_checks_and_isotropic_preset():
 
 
 def test_training_runs_both_phases_and_learns_the_intensity(svbrdf_run):
-    from ode.sample import load_run
+    from ndae.ode.sample import load_run
 
     log = [json.loads(line) for line in open(svbrdf_run / "log.jsonl")]
     assert [r["phase"] for r in log] == ["init"] * 6 + ["local"] * 6
@@ -124,7 +123,7 @@ def test_sample_writes_maps_and_centre_renders_and_relight_matches(svbrdf_run, t
     assert Image.open(sheets[0]).size == (5 * 16 + 4 * 2, 16)
     info = json.loads((out / "sample.json").read_text())
     assert info["kind"] == "svbrdf" and info["light_intensity"] > 0 and len(info["times"]) == 5
-    from export.media import read_video_frames, video_upscale
+    from ndae.export.media import read_video_frames, video_upscale
 
     up = video_upscale(16)
     for video, frames in (("centre.mp4", centre), ("maps.mp4", sheets)):  # the videos show the PNG frames
@@ -146,7 +145,7 @@ def test_sample_writes_maps_and_centre_renders_and_relight_matches(svbrdf_run, t
 
 
 def test_sampled_maps_stay_in_range(svbrdf_run):
-    from ode.sample import load_run, normals, sample_maps
+    from ndae.ode.sample import load_run, normals, sample_maps
 
     loaded = load_run(svbrdf_run)
     maps, steps = sample_maps(loaded, 24 if loaded.config.unet.multiple <= 8 else 32, np.linspace(0, 10, 4), seed=0)
@@ -177,7 +176,7 @@ def test_svbrdf_demo_small(tmp_path):
         assert len(list((out / "relit" / light).glob("*.png"))) == 100
     strip = Image.open(out / "strip.png")
     assert strip.size == (2 * 6 * 16, 2 * 5 * 16)  # rows: exemplar, centre, top, left, bottom-right
-    from export.media import read_video_frames
+    from ndae.export.media import read_video_frames
 
     video = read_video_frames(out / "side_by_side.mp4")
     assert len(video) == 100 and video.shape[2] > video.shape[1]  # exemplar | centre render, side by side

@@ -10,13 +10,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from ode.checkpoint import CHECKPOINT, RunError, load_checkpoint
-from ode.config import PhaseConfig
-from ode.projection import RGBVariant
-from ode.sample import load_run
-from ode.solve import StiffODEError
-from ode.train import NaNLossError, Plateau, supervision_time, train
+from ndae.ode.checkpoint import CHECKPOINT, RunError, load_checkpoint
+from ndae.ode.config import PhaseConfig
+from ndae.ode.projection import RGBVariant
+from ndae.ode.sample import load_run
+from ndae.ode.solve import StiffODEError
+from ndae.ode.train import NaNLossError, Plateau, supervision_time, train
 
 
 def _params(run):
@@ -131,7 +130,7 @@ def test_run_folder_errors(spots_gif, tmp_path, tiny_config):
 
 def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
     """Times are traced: after the first iteration, new supervision times (and refreshes) reuse the compiled step."""
-    from ode import train as T
+    from ndae.ode import train as T
 
     counts = []
     original = T.make_train_step
@@ -177,11 +176,10 @@ def test_warmup_training_cleans_the_first_frame(tmp_path):
     starts as the initial noise (the field is zero at initialisation) and comes measurably closer to the smooth
     steel's gradient energy."""
     from conftest import RUSTING_STEEL
-
-    from metrics.figures import looks_like
-    from ode.config import preset
-    from ode.exemplar import load_exemplar
-    from ode.sample import sample_images
+    from ndae.metrics.figures import looks_like
+    from ndae.ode.config import preset
+    from ndae.ode.exemplar import load_exemplar
+    from ndae.ode.sample import sample_images
 
     cfg = dataclasses.replace(
         preset("rgb", "quick"),

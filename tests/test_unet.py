@@ -8,10 +8,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from ode.config import preset
-from ode.layers import Conv, conv_valid, downsample2, upsample2
-from ode.unet import UNet, UNetConfig, count_parameters
+from ndae.ode.config import preset
+from ndae.ode.layers import Conv, conv_valid, downsample2, upsample2
+from ndae.ode.unet import UNet, UNetConfig, count_parameters
 
 
 def _randomise_head(model, scale=0.1, seed=3):
@@ -112,7 +111,7 @@ def _ref_resize(x, factor):
 
 
 def _reference_unet(m, t, z_chw):
-    from ode.layers import sinusoidal_embedding
+    from ndae.ode.layers import sinusoidal_embedding
 
     emb = sinusoidal_embedding(t, m.config.widths[0])
     emb = jax.nn.silu(emb @ m.time_mlp[0].weight + m.time_mlp[0].bias) @ m.time_mlp[1].weight + m.time_mlp[1].bias

@@ -8,10 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from export.exr import frame_name, read_frame, write_frame, write_manifest
-from pipeline.cli import main
-from pipeline.svbrdf import frame_schedule
+from ndae.export.exr import frame_name, read_frame, write_frame, write_manifest
+from ndae.pipeline.cli import main
+from ndae.pipeline.svbrdf import frame_schedule
 
 mi = pytest.importorskip("mitsuba")
 
@@ -59,7 +58,7 @@ def red_to_blue(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def variant():
-    from scenes.variants import pick_variant
+    from ndae.scenes.variants import pick_variant
 
     return pick_variant(quiet=True)
 
@@ -73,7 +72,7 @@ def test_frame_schedule_follows_time_and_loops():
 
 
 def test_scene_file_bsdf_replaced_follows_the_albedo_and_leaves_the_rest(red_to_blue, variant, tmp_path):
-    from scenes.user import load_user_scene
+    from ndae.scenes.user import load_user_scene
 
     scene = tmp_path / "scene.xml"
     scene.write_text(SCENE.format(ball="0.5", extra=""))
@@ -155,8 +154,7 @@ def uv_sphere(path: Path) -> Path:
 
 def test_mesh_with_an_envmap_is_lit_by_it(red_to_blue, variant, tmp_path):
     import trimesh
-
-    from scenes.user import SceneError, load_mesh, load_mesh_scene
+    from ndae.scenes.user import SceneError, load_mesh, load_mesh_scene
 
     obj = uv_sphere(tmp_path / "ball.obj")
     grey = read_frame(red_to_blue / frame_name(1))
@@ -186,7 +184,7 @@ def test_render_mesh_command_writes_the_clip_with_its_timing(red_to_blue, varian
     info = json.loads(out.with_suffix(".json").read_text())
     assert info["source_frames"] == [0, 1, 2, 1] and info["fps"] == 12 and info["loop"] is True
     assert info["mesh"] == str(obj.resolve()) and info["res"] == [32, 24]
-    from export.media import read_video_frames
+    from ndae.export.media import read_video_frames
 
     video = read_video_frames(out)
     assert len(video) == 4
@@ -196,8 +194,8 @@ def test_render_mesh_command_writes_the_clip_with_its_timing(red_to_blue, varian
 
 
 def test_mitsuba_xml_fragment_renders_as_the_python_path(svbrdf_run, variant, tmp_path):
-    from scenes.bsdf import register
-    from scenes.flash import render_flash
+    from ndae.scenes.bsdf import register
+    from ndae.scenes.flash import render_flash
 
     export = tmp_path / "export"
     assert (

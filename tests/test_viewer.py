@@ -17,13 +17,12 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from ndae import renderer
+from ndae.export.exr import frame_name, read_frame, read_manifest, write_frame, write_manifest
+from ndae.pipeline.cli import main
+from ndae.viewer import browser
+from ndae.viewer.build import CHANNELS_PER_PIXEL, blob_name
 from PIL import Image
-
-import renderer
-from export.exr import frame_name, read_frame, read_manifest, write_frame, write_manifest
-from pipeline.cli import main
-from viewer import browser
-from viewer.build import CHANNELS_PER_PIXEL, blob_name
 
 WHY_NO_BROWSER = browser.unavailable()
 needs_browser = pytest.mark.skipif(WHY_NO_BROWSER is not None, reason=f"BROWSER TESTS SKIPPED: {WHY_NO_BROWSER}")
@@ -174,7 +173,7 @@ def test_serve_binds_loopback_and_stops_on_ctrl_c(designed):
     _, view = designed
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pipeline.cli", "view", str(view), "--serve"],
+        [sys.executable, "-m", "ndae.pipeline.cli", "view", str(view), "--serve"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -14,9 +14,8 @@ from pathlib import Path
 
 import numpy as np
 from jaxtyping import Float
-
-import renderer
-from export.exr import ExportError
+from ndae import renderer
+from ndae.export.exr import ExportError
 
 FORMAT = "ndae-view"
 FORMAT_VERSION = 1
@@ -67,8 +66,8 @@ def _camera() -> dict:
 def build_svbrdf(export: Path, manifest: dict, out, title: str, frames: int | None = None) -> dict:
     """The viewer of an export folder (``manifest`` read and checked by ``export.exr.read_manifest``), written into
     the output folder ``out``; ``frames`` picks that many frames evenly (default: all)."""
-    from export.exr import read_frame
-    from ode.checkpoint import write_json
+    from ndae.export.exr import read_frame
+    from ndae.ode.checkpoint import write_json
 
     listed = manifest["frames"]
     picks = _picks(len(listed), frames)
@@ -116,8 +115,8 @@ def build_svbrdf(export: Path, manifest: dict, out, title: str, frames: int | No
 
 def build_rgb(images: Float[np.ndarray, "n s s 3"], times: np.ndarray, out, title: str) -> dict:
     """The frame player of an RGB sample: ``frames/frame_NNNN.png`` and the page."""
-    from export.media import write_png_sequence
-    from ode.checkpoint import write_json
+    from ndae.export.media import write_png_sequence
+    from ndae.ode.checkpoint import write_json
 
     paths = write_png_sequence(images, out.sequence("frames", len(images)))
     view = {
@@ -143,7 +142,7 @@ def _picks(n: int, frames: int | None) -> np.ndarray:
 
 def read_view(folder: str | Path) -> dict:
     """A viewer folder's ``view.json``, checked (format, version) enough to serve it."""
-    from ode.checkpoint import loads_strict
+    from ndae.ode.checkpoint import loads_strict
 
     path = Path(folder) / MANIFEST
     try:
