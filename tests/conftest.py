@@ -62,18 +62,11 @@ def tiny_config():
     )
 
 
-@pytest.fixture(scope="session")
-def trained_run(tmp_path_factory):
-    """One tiny trained RGB run shared by the sampling and CLI tests (training is the slow part)."""
+def tiny_rgb_config(**changes):
+    """The tiny RGB config of the shared trained run (16^2, widths 8/16, 12 iterations with R = 3)."""
     from ndae.ode.config import PhaseConfig, preset
-    from ndae.ode.train import train
     from ndae.ode.unet import UNetConfig
 
-    root = tmp_path_factory.mktemp("trained")
-    frames = growing_spots()
-    gif = root / "spots.gif"
-    imgs = [Image.fromarray(f) for f in frames]
-    imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=50, loop=0)
     cfg = dataclasses.replace(
         preset("rgb", "quick"),
         size=16,
@@ -85,7 +78,20 @@ def trained_run(tmp_path_factory):
         features="random",
         lr=5e-3,
     )
-    train(gif, root / "run", cfg, progress=False)
+    return dataclasses.replace(cfg, **changes)
+
+
+@pytest.fixture(scope="session")
+def trained_run(tmp_path_factory):
+    """One tiny trained RGB run shared by the sampling and CLI tests (training is the slow part)."""
+    from ndae.ode.train import train
+
+    root = tmp_path_factory.mktemp("trained")
+    frames = growing_spots()
+    gif = root / "spots.gif"
+    imgs = [Image.fromarray(f) for f in frames]
+    imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=50, loop=0)
+    train(gif, root / "run", tiny_rgb_config(), progress=False)
     return root / "run", gif
 
 

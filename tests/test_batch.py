@@ -3,7 +3,6 @@ exemplar fails alone, and a worker killed mid-training is retried and ends bit-i
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import re
 import sys
@@ -11,7 +10,7 @@ import sys
 import jax
 import numpy as np
 import pytest
-from conftest import growing_spots
+from conftest import growing_spots, tiny_rgb_config
 from ndae.pipeline.batch import BatchError, plan
 from ndae.pipeline.cli import main
 from PIL import Image
@@ -20,21 +19,8 @@ ray = pytest.importorskip("ray")
 
 
 def tiny_config(path):
-    from ndae.ode.config import PhaseConfig, preset
-    from ndae.ode.unet import UNetConfig
-
-    cfg = dataclasses.replace(
-        preset("rgb", "quick"),
-        size=16,
-        frames=12,
-        unet=UNetConfig(channels=12, widths=(8, 16), attention=False),
-        phases=(PhaseConfig("global", 12, 3),),
-        eval_every=12,
-        checkpoint_every=4,
-        features="random",
-        lr=5e-3,
-    )
-    path.write_text(json.dumps(cfg.to_dict()))
+    """The shared tiny RGB config, checkpointing every 4 iterations (where the killed task resumes)."""
+    path.write_text(json.dumps(tiny_rgb_config(checkpoint_every=4).to_dict()))
     return path
 
 

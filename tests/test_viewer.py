@@ -27,6 +27,7 @@ from PIL import Image
 WHY_NO_BROWSER = browser.unavailable()
 needs_browser = pytest.mark.skipif(WHY_NO_BROWSER is not None, reason=f"BROWSER TESTS SKIPPED: {WHY_NO_BROWSER}")
 LIGHTS = [(0.0, 0.0), (0.0, 0.6), (0.5, -0.5)]
+SIGINT_DEFAULT = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)"
 
 
 def designed_maps(size: int, t: float) -> dict[str, np.ndarray]:
@@ -173,7 +174,13 @@ def test_serve_binds_loopback_and_stops_on_ctrl_c(designed):
     _, view = designed
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "ndae.pipeline.cli", "view", str(view), "--serve"],
+        # Ctrl-C's handler set explicitly: a suite run in the background (`cmd &`) inherits an ignored SIGINT
+        [
+            sys.executable,
+            "-c",
+            f"{SIGINT_DEFAULT}; from ndae.pipeline.cli import main; "
+            f"raise SystemExit(main(['view', {str(view)!r}, '--serve']))",
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
