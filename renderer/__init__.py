@@ -6,9 +6,11 @@ renderer").
 - ``normals``: height -> normal, the shading frame.
 - ``brdf``: Lambert + Cook-Torrance (anisotropic GGX, separable Smith-GGX, Schlick Fresnel).
 - ``flash``: maps + points + light -> pixel values, tone mapping.
+- ``description``: the model in words and numbers, for the manifests of exported maps.
 """
 
 from .brdf import ALPHA_MIN, cook_torrance, ggx_ndf, schlick_fresnel, smith_g1
+from .description import describe
 from .flash import SvbrdfMaps, render, shade, tonemap
 from .geometry import (
     HALF_EXTENT,
@@ -29,6 +31,7 @@ __all__ = [
     "NOVEL_LIGHTS",
     "SvbrdfMaps",
     "cook_torrance",
+    "describe",
     "crop_points",
     "frame_points",
     "ggx_ndf",

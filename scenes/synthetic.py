@@ -125,6 +125,7 @@ def write_dataset(
     where available, else renderer/; both agree to ~1e-6 (tests)."""
     from ndae.export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest
     from ndae.export.media import write_png_sequence
+    from ndae.renderer import describe
     from tqdm import tqdm
 
     from .flash import tonemap
@@ -166,7 +167,7 @@ def write_dataset(
             "channels": list(CHANNELS),
             "pixel_type": "float32",
             "light_intensity": INTENSITY,
-            "brdf": {"model": "lambert + cook-torrance", "distribution": "ggx", "anisotropy": "anisotropic"},
+            **describe("anisotropic"),
         },
     )
     info = {
