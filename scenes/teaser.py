@@ -76,6 +76,38 @@ def teaser_meshes() -> dict[str, object]:
     }
 
 
+def path_traced_sensor(origin, target, up, fov: float, fov_axis: str, res: tuple[int, int], spp: int) -> dict:
+    """A perspective camera with a Gaussian-filtered RGB film and independent sampling (the teaser's and the
+    mesh scene's)."""
+    import mitsuba as mi
+
+    w, h = res
+    return {
+        "type": "perspective",
+        "fov": fov,
+        "fov_axis": fov_axis,
+        "to_world": mi.ScalarTransform4f().look_at(origin=origin, target=target, up=up),
+        "film": {"type": "hdrfilm", "width": w, "height": h, "rfilter": {"type": "gaussian"}, "pixel_format": "rgb"},
+        "sampler": {"type": "independent", "sample_count": spp},
+    }
+
+
+def soft_lights(key_origin, up, key_size: float) -> dict:
+    """A large warm area light at ``key_origin`` facing the origin, and a dim bluish sky."""
+    import mitsuba as mi
+
+    return {
+        "key": {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f()
+            .look_at(origin=key_origin, target=[0, 0, 0], up=up)
+            .scale([key_size, key_size, 1.0]),
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [6.0, 5.8, 5.5]}},
+        },
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.25, 0.27, 0.30]}},
+    }
+
+
 def teaser_scene(maps: dict[str, np.ndarray], res: tuple[int, int], spp: int, folder: Path) -> dict:
     """The scene dict: meshes (PLY files written to ``folder``), a ground plane, a large soft area light, a dim
     sky, a camera looking slightly down, the path tracer."""
@@ -88,24 +120,10 @@ def teaser_scene(maps: dict[str, np.ndarray], res: tuple[int, int], spp: int, fo
         path = folder / f"{name}.ply"
         mesh.export(path)
         shapes[name] = {"type": "ply", "filename": str(path), "bsdf": {"type": "ref", "id": "material"}}
-    w, h = res
     return {
         "type": "scene",
         "integrator": {"type": "path", "max_depth": 4},
-        "sensor": {
-            "type": "perspective",
-            "fov": 32,
-            "fov_axis": "x",
-            "to_world": mi.ScalarTransform4f().look_at(origin=[0.0, -4.2, 1.9], target=[0.0, 0.0, 0.32], up=[0, 0, 1]),
-            "film": {
-                "type": "hdrfilm",
-                "width": w,
-                "height": h,
-                "rfilter": {"type": "gaussian"},
-                "pixel_format": "rgb",
-            },
-            "sampler": {"type": "independent", "sample_count": spp},
-        },
+        "sensor": path_traced_sensor([0.0, -4.2, 1.9], [0.0, 0.0, 0.32], [0, 0, 1], 32, "x", res, spp),
         "material": {**ndae_bsdf(maps, filter_type="bilinear"), "id": "material"},
         **shapes,
         "ground": {
@@ -113,14 +131,7 @@ def teaser_scene(maps: dict[str, np.ndarray], res: tuple[int, int], spp: int, fo
             "to_world": mi.ScalarTransform4f().scale([6.0, 6.0, 1.0]),
             "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.42, 0.40, 0.38]}},
         },
-        "key": {
-            "type": "rectangle",
-            "to_world": mi.ScalarTransform4f()
-            .look_at(origin=[-2.0, -2.5, 4.0], target=[0, 0, 0], up=[0, 0, 1])
-            .scale([1.6, 1.6, 1.0]),
-            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [6.0, 5.8, 5.5]}},
-        },
-        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.25, 0.27, 0.30]}},
+        **soft_lights([-2.0, -2.5, 4.0], [0, 0, 1], 1.6),
     }
 
 

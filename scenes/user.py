@@ -159,13 +159,13 @@ def mitsuba_message(e: Exception, path: Path) -> str:
 class SceneSequence:
     """A loaded scene with the ``ndae`` BSDF; ``render(maps)`` updates its textures and renders one frame."""
 
-    def __init__(self, scene, spp: int | None):
+    def __init__(self, scene, spp: int | None, keep=None):
+        """``keep``: what must live as long as the scene (the temporary folder of its placeholder files)."""
         import mitsuba as mi
 
-        self.scene, self.spp = scene, spp
+        self.scene, self.spp, self._keep = scene, spp, keep
         self.params = mi.traverse(scene)
-        keys = [k for k in self.params.keys() if k.endswith("alpha_u.data")]
-        prefixes = [k[: -len("alpha_u.data")] for k in keys if f"{k[: -len('alpha_u.data')]}normal.data" in self.params]
+        prefixes = _ndae_prefixes(self.params)
         if not prefixes:
             raise SceneError("the ndae BSDF's textures were not found in the loaded scene")
         self.prefix = prefixes[0]
@@ -183,10 +183,11 @@ class SceneSequence:
         return np.asarray(image, np.float32)[..., :3]
 
 
-def _write_placeholder(maps: dict[str, np.ndarray], folder: Path) -> None:
-    from ndae.export.exr import write_frame
-
-    write_frame(folder / "frame.exr", maps)
+def _ndae_prefixes(params) -> list[str]:
+    """The parameter-name prefixes of the ``ndae`` BSDFs in traversed parameters (their alpha_u and normal
+    bitmaps; no other BSDF has both)."""
+    tail = "alpha_u.data"
+    return [k[: -len(tail)] for k in params.keys() if k.endswith(tail) and f"{k[: -len(tail)]}normal.data" in params]
 
 
 def load_user_scene(
@@ -200,6 +201,7 @@ def load_user_scene(
     """The user's scene file with ``target`` made of the learnt material (textures sized like ``first``, one
     frame's maps); its sensor, integrator and emitters as they are, ``spp`` / ``res`` overriding."""
     import mitsuba as mi
+    from ndae.export.exr import write_frame
 
     from .bsdf import register
 
@@ -211,7 +213,7 @@ def load_user_scene(
     register()
     tmp = tempfile.TemporaryDirectory(prefix="ndae_scene_")
     folder = Path(tmp.name)
-    _write_placeholder(first, folder)
+    write_frame(folder / "frame.exr", first)  # the textures start as these maps (sized as every frame)
     text, bsdf_id = replace_bsdf(data, path, target, folder, uv_scale)
     if res is not None:
         text = set_film_size(text, path, res)
@@ -229,9 +231,7 @@ def load_user_scene(
     _check_uvs(scene, bsdf_id, path, target)
     if not scene.sensors():
         raise SceneError(f"{path}: the scene has no sensor to render from")
-    seq = SceneSequence(scene, spp)
-    seq._tmp = tmp  # the placeholder lives as long as the scene
-    return seq
+    return SceneSequence(scene, spp, keep=tmp)
 
 
 def _uses(shape, bsdf_id: str) -> bool:
@@ -240,10 +240,7 @@ def _uses(shape, bsdf_id: str) -> bool:
     b = shape.bsdf()
     if b is None:
         return False
-    if b.id() == bsdf_id:
-        return True
-    keys = mi.traverse(b).keys()  # a wrapper (twosided, mask, blend) around the ndae BSDF
-    return any(k.endswith("alpha_u.data") for k in keys) and any(k.endswith("normal.data") for k in keys)
+    return b.id() == bsdf_id or bool(_ndae_prefixes(mi.traverse(b)))  # directly, or inside a twosided, blend, ...
 
 
 def _check_uvs(scene, bsdf_id: str, path: Path, target: str) -> None:
@@ -293,9 +290,8 @@ def mesh_scene(
 ) -> dict:
     """A scene dict: the mesh centred in a unit sphere (y up, as OBJ / glTF / Mitsuba's envmap), a camera on +z
     slightly above, the environment map (or a soft key light and a dim sky), the path tracer."""
-    import mitsuba as mi
-
     from .flash import ndae_bsdf
+    from .teaser import path_traced_sensor, soft_lights
 
     lo, hi = mesh.bounds
     centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
@@ -304,37 +300,16 @@ def mesh_scene(
     m.apply_scale(1.0 / max(radius, 1e-12))
     ply = folder / "mesh.ply"
     m.export(ply)
-    w, h = res
     scene = {
         "type": "scene",
         "integrator": {"type": "path", "max_depth": 4},
-        "sensor": {
-            "type": "perspective",
-            "fov": 36,
-            "fov_axis": "smaller",
-            "to_world": mi.ScalarTransform4f().look_at(origin=[0.0, 0.9, 3.4], target=[0, 0, 0], up=[0, 1, 0]),
-            "film": {
-                "type": "hdrfilm",
-                "width": w,
-                "height": h,
-                "rfilter": {"type": "gaussian"},
-                "pixel_format": "rgb",
-            },
-            "sampler": {"type": "independent", "sample_count": spp},
-        },
+        "sensor": path_traced_sensor([0.0, 0.9, 3.4], [0, 0, 0], [0, 1, 0], 36, "smaller", res, spp),
         "object": {"type": "ply", "filename": str(ply), "bsdf": ndae_bsdf(first, "bilinear", uv_scale)},
     }
     if envmap is not None:
         scene["environment"] = {"type": "envmap", "filename": str(envmap)}
     else:
-        scene["key"] = {
-            "type": "rectangle",
-            "to_world": mi.ScalarTransform4f()
-            .look_at(origin=[-2.5, 3.5, 3.0], target=[0, 0, 0], up=[0, 1, 0])
-            .scale([1.5, 1.5, 1.0]),
-            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [6.0, 5.8, 5.5]}},
-        }
-        scene["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": [0.25, 0.27, 0.30]}}
+        scene.update(soft_lights([-2.5, 3.5, 3.0], [0, 1, 0], 1.5))
     return scene
 
 
@@ -364,6 +339,4 @@ def load_mesh_scene(
     except Exception as e:
         what = envmap if envmap is not None else path
         raise SceneError(f"{what}: Mitsuba cannot load it ({mitsuba_message(e, Path(what))})") from None
-    seq = SceneSequence(scene, spp)
-    seq._tmp = tmp
-    return seq
+    return SceneSequence(scene, spp, keep=tmp)
