@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--mesh", help="any mesh with UVs trimesh reads (OBJ, PLY, glTF/GLB), framed automatically")
     g.add_argument("--envmap", help="--mesh: an EXR or HDR environment map to light it (default: a soft key light)")
     g.add_argument(
-        "--uv-scale", type=float, default=1.0, help="scene file or mesh: repeat the maps K times per UV unit"
+        "--uv-scale", type=_positive_float, default=1.0, help="scene file or mesh: repeat the maps K times per UV unit"
     )
     g.add_argument("--loop", action="store_true", help="play forward then back, for a clip that loops")
     g.add_argument("--out", required=True, help="FILE.mp4 (FILE.gif, FILE_triptych.png and FILE.json next to it)")

@@ -201,8 +201,6 @@ def _scene_choice(a) -> Path | None:
         raise ValueError("--mesh renders its own scene; leave out --scene")
     if a.envmap and not a.mesh:
         raise ValueError("--envmap lights a --mesh render")
-    if a.uv_scale <= 0 or not np.isfinite(a.uv_scale):
-        raise ValueError(f"--uv-scale {a.uv_scale}: must be a positive number")
     if is_file and not Path(a.scene).is_file():
         raise ValueError(f"{a.scene}: no such scene file")
     return Path(a.scene) if is_file else None
@@ -267,8 +265,7 @@ def cmd_render(a) -> dict:
     folder, manifest = _frames_of(Path(a.source), a)
     picks = frame_schedule([f["time"] for f in manifest["frames"]], a.frames, loop=a.loop)
     size = manifest["size"]
-    frames = [read_frame(folder / manifest["frames"][i]["file"]) for i in np.unique(picks)]  # damaged: fail now
-    frames = dict(zip(np.unique(picks).tolist(), frames))
+    frames = {int(i): read_frame(folder / manifest["frames"][i]["file"]) for i in np.unique(picks)}  # damaged: now
     if scene_file is not None or a.mesh:
         from ndae.scenes.teaser import srgb
         from ndae.scenes.user import load_mesh_scene, load_user_scene

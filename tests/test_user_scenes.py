@@ -137,6 +137,11 @@ def test_scene_file_errors_are_one_line(red_to_blue, variant, tmp_path, capsys):
         assert main(["render", str(red_to_blue), *args, "--out", str(tmp_path / "y.mp4")]) == 2
         err = capsys.readouterr().err
         assert expected in err and err.count("\n") == 1, err
+    for bad in ("0", "-2", "nan"):  # a usage error, before any work
+        with pytest.raises(SystemExit) as exit_:
+            main(["render", str(red_to_blue), "--mesh", "m.obj", "--uv-scale", bad, "--out", str(tmp_path / "z.mp4")])
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and "--uv-scale: must be a positive number" in err and err.count("\n") == 1
 
 
 def uv_sphere(path: Path) -> Path:
