@@ -187,13 +187,18 @@ def state(job: Job, root: Path, export: bool, evaluate: bool) -> str:
         return "resume"  # train's own checks say what is wrong, in the task
     if done < total:
         return "resume"
-    missing = [
-        not (folder / "sample" / "sample.json").is_file(),
-        export and job.kind == "svbrdf" and not (folder / "export" / "manifest.json").is_file(),
-        evaluate and not (folder / "metrics.json").is_file(),
-        not (folder / RESULT).is_file(),
-    ]
-    return "finish" if any(missing) else "done"
+    wanted = [done for _, done in _steps(job, folder, export, evaluate).values()] + [folder / RESULT]
+    return "done" if all(p.is_file() for p in wanted) else "finish"
+
+
+def _steps(job: Job, folder: Path, export: bool, evaluate: bool) -> dict[str, tuple[Path, Path]]:
+    """The output steps a job asks for: (what the step writes, the file that says it is done)."""
+    steps = {"sample": (folder / "sample", folder / "sample" / "sample.json")}
+    if export and job.kind == "svbrdf":
+        steps["export"] = (folder / "export", folder / "export" / "manifest.json")
+    if evaluate:
+        steps["evaluate"] = (folder / "metrics.json", folder / "metrics.json")
+    return steps
 
 
 # -- one task
@@ -203,7 +208,7 @@ def run_job(job: Job, root: str, export: bool, evaluate: bool) -> dict:
     """Train (or resume), sample, export, evaluate one exemplar into ``root/<name>/``; what a Ray task runs.
     Expected failures come back as ``status: failed`` with their one-line message."""
     from ndae.export.exr import ExportError
-    from ndae.ode.checkpoint import RunError
+    from ndae.ode.checkpoint import RunError, write_json
     from ndae.ode.exemplar import ExemplarError
     from ndae.ode.features import WeightsError
     from ndae.ode.solve import StiffODEError
@@ -217,11 +222,12 @@ def run_job(job: Job, root: str, export: bool, evaluate: bool) -> dict:
     result: dict[str, Any] = {"name": job.name, "kind": job.kind, "exemplar": job.exemplar, "attempts": attempts}
     try:
         cfg = job.config()
+        resume = (run / "config.json").exists()
         exit_after = _test_exit_after(job.name)
         if exit_after and attempts == 1:  # tests: die like a killed worker, once
-            train(job.exemplar, run, cfg, resume=(run / "config.json").exists(), progress=False, stop_after=exit_after)
+            train(job.exemplar, run, cfg, resume=resume, progress=False, stop_after=exit_after)
             os._exit(3)
-        res = train(job.exemplar, run, cfg, resume=(run / "config.json").exists(), progress=False)
+        res = train(job.exemplar, run, cfg, resume=resume, progress=False)
         result["iterations"] = res["iters_done"]
         result.update(_outputs(job, folder, export, evaluate))
         result["status"] = "done"
@@ -229,8 +235,6 @@ def run_job(job: Job, root: str, export: bool, evaluate: bool) -> dict:
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
         result.update(status="failed", error=first)
     result["wall_s"] = round(time.perf_counter() - tic, 1)
-    from ndae.ode.checkpoint import write_json
-
     write_json(folder / RESULT, result)
     return result
 
@@ -261,24 +265,20 @@ def _quiet(fn, *args):
 
 
 def _outputs(job: Job, folder: Path, export: bool, evaluate: bool) -> dict:
-    """Sample (and export, evaluate) a trained run, skipping what is already there."""
+    """Sample (and export, evaluate) a trained run with the single-exemplar commands, skipping steps done before."""
     from .cli import cmd_sample
+    from .evaluation import cmd_evaluate
+    from .svbrdf import cmd_export
 
-    run = folder / "run"
-    out: dict[str, Any] = {"run": str(run)}
-    if not (folder / "sample" / "sample.json").is_file():
-        ns = argparse.Namespace(
-            run=str(run), out=str(folder / "sample"), size=None, frames=None, seed=0, warmup=False, fps=20.0
-        )
-        _quiet(cmd_sample, ns)
-    out["sample"] = str(folder / "sample")
-    if export and job.kind == "svbrdf":
-        from .svbrdf import cmd_export
-
-        if not (folder / "export" / "manifest.json").is_file():
-            ns = argparse.Namespace(
-                run=str(run),
-                out=str(folder / "export"),
+    run = str(folder / "run")
+    commands = {
+        "sample": lambda out: cmd_sample(
+            argparse.Namespace(run=run, out=str(out), size=None, frames=None, seed=0, warmup=False, fps=20.0)
+        ),
+        "export": lambda out: cmd_export(
+            argparse.Namespace(
+                run=run,
+                out=str(out),
                 size=None,
                 frames=None,
                 seed=0,
@@ -287,24 +287,20 @@ def _outputs(job: Job, folder: Path, export: bool, evaluate: bool) -> dict:
                 mitsuba_xml=False,
                 overwrite=False,
             )
-            _quiet(cmd_export, ns)
-        out["export"] = str(folder / "export")
-    if evaluate:
-        from .evaluation import cmd_evaluate
-
-        metrics = folder / "metrics.json"
-        if not metrics.is_file():
-            ns = argparse.Namespace(
-                runs=[str(run)],
-                exemplar=job.exemplar,
-                relit_gt=None,
-                out=str(metrics),
-                features=None,
-                seed=0,
-                overwrite=False,
+        ),
+        "evaluate": lambda out: cmd_evaluate(
+            argparse.Namespace(
+                runs=[run], exemplar=job.exemplar, relit_gt=None, out=str(out), features=None, seed=0, overwrite=False
             )
-            _quiet(cmd_evaluate, ns)
-        rows = json.loads(metrics.read_text())["rows"]
+        ),
+    }
+    out: dict[str, Any] = {"run": run}
+    for step, (target, done) in _steps(job, folder, export, evaluate).items():
+        if not done.is_file():
+            _quiet(commands[step], target)
+        out[step] = str(target)
+    if evaluate:
+        rows = json.loads((folder / "metrics.json").read_text())["rows"]
         out["metrics"] = {k: v for k, v in rows[0].items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
         out["exemplar_non_straightness"] = rows[-1].get("non_straightness")
     return out
