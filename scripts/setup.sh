@@ -27,23 +27,25 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   touch "$stamp"
 fi
 
-if ! ldconfig -p 2>/dev/null | grep -q 'libLLVM-19\|libLLVM.so.19'; then
+# apt_install PACKAGE PURPOSE CONSEQUENCE: a system package, installed where we can (root, Debian; one apt-get
+# update for all), otherwise a line saying what happens without it
+apt_updated=
+apt_install() {
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-    echo "setup: installing libllvm19 for Mitsuba's llvm_ad_rgb variant"
-    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >/dev/null) \
-      || echo "setup: could not install libllvm19; Mitsuba will use scalar_rgb"
+    echo "setup: installing $1 $2"
+    { [ -n "$apt_updated" ] || { apt-get update -qq && apt_updated=1; }; } \
+      && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$1" >/dev/null \
+      || echo "setup: could not install $1; $3"
   else
-    echo "setup: libLLVM 19 not found and apt-get unavailable; Mitsuba will use scalar_rgb"
+    echo "setup: $1 not found and apt-get unavailable; $3"
   fi
+}
+
+if ! ldconfig -p 2>/dev/null | grep -q 'libLLVM-19\|libLLVM.so.19'; then
+  apt_install libllvm19 "for Mitsuba's llvm_ad_rgb variant" "Mitsuba will use scalar_rgb"
 fi
 
 # the viewer's browser tests drive a real headless Chromium (Playwright comes with the test extra)
 if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1 && [ -z "${NDAE_CHROMIUM:-}" ]; then
-  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-    echo "setup: installing chromium for the viewer's browser tests"
-    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
-      || echo "setup: could not install chromium; the viewer's browser tests will be skipped"
-  else
-    echo "setup: chromium not found and apt-get unavailable; the viewer's browser tests will be skipped"
-  fi
+  apt_install chromium "for the viewer's browser tests" "the viewer's browser tests will be skipped"
 fi
