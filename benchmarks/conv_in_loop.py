@@ -15,6 +15,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+
 from ndae.ode.layers import conv_valid  # noqa: E402
 
 

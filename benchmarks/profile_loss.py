@@ -39,6 +39,7 @@ def main() -> None:
     import jax
     import jax.numpy as jnp
     import speed
+
     from ndae.ode.losses import sliced_wasserstein
     from ndae.ode.sorting import sort_last
 

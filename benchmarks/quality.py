@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from ndae.metrics import non_straightness, realism  # noqa: E402
 from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
 from ndae.metrics.figures import figures  # noqa: E402

@@ -48,6 +48,7 @@ def _features(mode: str):
 def _naive_paths():
     """The straightforward code the fast paths replace: XLA's own convolution autodiff and jnp.sort."""
     import jax.numpy as jnp
+
     from ndae import ode
     from ndae.ode import features, layers, losses  # noqa: F401 (the submodules are patched through ode)
 
@@ -63,6 +64,7 @@ def _naive_paths():
 def _model(kind: str, field: str, run: str | None, features: str = "vgg19-shape"):
     import equinox as eqx
     import jax
+
     from ndae.ode.config import preset
     from ndae.ode.projection import make_variant
 
@@ -153,6 +155,7 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
 
     import jax
     import jax.numpy as jnp
+
     from ndae.ode.projection import make_variant
     from ndae.ode.train import make_optimizer, make_train_step, state_template
 
@@ -191,6 +194,7 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
 def one_synth(kind: str, size: int, field: str, run: str | None, features: str) -> dict:
     import jax
     import numpy as np
+
     from ndae.ode.sample import _trajectory
 
     cfg, variant, model = _model(kind, field, run)

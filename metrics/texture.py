@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
+
 from ndae.ode.losses import gram_loss, sliced_wasserstein
 
 

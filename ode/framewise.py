@@ -36,8 +36,9 @@ def framewise(
     progress: bool = True,
 ) -> dict:
     """The frame-wise baseline into the output folder ``out`` (an :class:`export.outdir.OutputFolder`)."""
-    from ndae.export.media import write_png_sequence
     from tqdm import tqdm
+
+    from ndae.export.media import write_png_sequence
 
     if (out.root / CONFIG).exists():
         raise RunError(f"{out.root}: already holds a run; choose another --out")

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
+
 from ndae import renderer
 
 from .checkpoint import CHECKPOINT, RunError, load_checkpoint, load_config

@@ -399,8 +399,9 @@ def _strip(rows, picks):
 
 
 def _save_png(image, path: Path, scale: int) -> None:
-    from ndae.export.media import to_uint8
     from PIL import Image
+
+    from ndae.export.media import to_uint8
 
     h, w = image.shape[:2]
     Image.fromarray(to_uint8(image)).resize((w * scale, h * scale), Image.NEAREST).save(path)
@@ -416,6 +417,7 @@ def cmd_demo(a) -> dict:
 
 def _demo(a, files, tic: float) -> dict:
     import numpy as np
+
     from ndae.export.media import side_by_side, video_upscale, write_gif, write_mp4, write_png_sequence
     from ndae.ode.checkpoint import write_json
     from ndae.ode.exemplar import load_exemplar

@@ -25,6 +25,8 @@ def export_maps(
 ) -> tuple[dict, int]:
     """Sample the run's maps and write them into the output folder ``out`` as ``sub/frame_NNNN.exr`` +
     ``sub/manifest.json`` (and ``sub/ndae_bsdf.xml``, a Mitsuba fragment); returns (manifest, steps)."""
+    from tqdm import tqdm
+
     from ndae import renderer
     from ndae.export.exr import (
         CHANNELS,
@@ -38,7 +40,6 @@ def export_maps(
     )
     from ndae.ode import __version__
     from ndae.ode.sample import normals, sample_maps
-    from tqdm import tqdm
 
     at = lambda name: out.path(f"{sub}/{name}" if sub else name)
     maps, steps = sample_maps(loaded, size, times, seed=seed)
@@ -158,9 +159,10 @@ def cmd_relight(a) -> dict:
 
 def _mitsuba_flash(out, manifest: dict, named, spp: int, fps: float) -> float:
     """Render every exported frame under every light with Mitsuba; returns seconds per rendered frame."""
+    from tqdm import tqdm
+
     from ndae.export.exr import read_frame
     from ndae.scenes.flash import FlashSequence, tonemap
-    from tqdm import tqdm
 
     folder = out.root / "exr"
     frames = [read_frame(folder / f["file"]) for f in manifest["frames"]]
@@ -243,12 +245,13 @@ def _frames_of(source: Path, a) -> tuple[Path, dict]:
 def cmd_render(a) -> dict:
     """Mitsuba renders over time of a run or an export folder: the flat flash-lit sample, or the teaser scene;
     MP4 + GIF + a triptych (start, middle, end)."""
+    from tqdm import tqdm
+
     from ndae.export.exr import read_frame
     from ndae.export.media import write_gif, write_mp4
     from ndae.export.outdir import OutputFolder
     from ndae.ode.checkpoint import write_json
     from ndae.scenes.variants import pick_variant
-    from tqdm import tqdm
 
     out = Path(a.out)
     if out.suffix.lower() != ".mp4":
@@ -307,8 +310,9 @@ def cmd_render(a) -> dict:
             rendered[int(i)] = encode(render(frames[int(i)], int(i)))
     seconds = time.perf_counter() - tic
     images = np.stack([rendered[int(i)] for i in picks])
-    from ndae.export.media import to_uint8
     from PIL import Image
+
+    from ndae.export.media import to_uint8
 
     thirds = images[[0, len(images) // 2, len(images) - 1]]
     gap = np.ones((res[1], 4, 3), np.float32)

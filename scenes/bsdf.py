@@ -43,6 +43,7 @@ def _frame_textures(maps: str, filter_type: str, props) -> dict:
     """The five textures of one exported frame (``maps``: a frame_NNNN.exr of ``ndae export``, resolved like any
     Mitsuba file name), with an optional ``uv_scale``."""
     import mitsuba as mi
+
     from ndae.export.exr import read_frame
 
     from .flash import ndae_bsdf

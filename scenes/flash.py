@@ -9,6 +9,7 @@ bitmap row 0 is texture v = 0 (the bottom), ndae's row 0 is the top, so maps are
 from __future__ import annotations
 
 import numpy as np
+
 from ndae import renderer
 from ndae.renderer.geometry import FOV_DEG, HALF_EXTENT
 

@@ -21,6 +21,7 @@ import json
 from collections.abc import Callable
 
 import numpy as np
+
 from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
 NOVEL = {k: LIGHTS[k] for k in NOVEL_LIGHTS}
@@ -97,6 +98,7 @@ MATERIALS: dict[str, tuple[Callable, str]] = {
 def material_maps(name: str, size: int, times: np.ndarray, seed: int = 0) -> list[dict[str, np.ndarray]]:
     """The true maps (diffuse, specular, roughness, height, normal) of a material at times in [0, 1]."""
     import jax.numpy as jnp
+
     from ndae.renderer import height_to_normal
 
     if name not in MATERIALS:
@@ -111,6 +113,7 @@ def material_maps(name: str, size: int, times: np.ndarray, seed: int = 0) -> lis
 
 def render_jax(maps: dict[str, np.ndarray], light, intensity: float) -> np.ndarray:
     import jax.numpy as jnp
+
     from ndae import renderer
 
     m = renderer.SvbrdfMaps(*(jnp.asarray(maps[k]) for k in ("diffuse", "specular", "roughness", "height")))
@@ -123,10 +126,11 @@ def write_dataset(
     """Render and write a synthetic material (layout in the module docstring) into the output folder ``out`` (an
     :class:`export.outdir.OutputFolder`). Renders use Mitsuba (the ``ndae`` plugin, one sample at each pixel centre)
     where available, else renderer/; both agree to ~1e-6 (tests)."""
+    from tqdm import tqdm
+
     from ndae.export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest
     from ndae.export.media import write_png_sequence
     from ndae.renderer import describe
-    from tqdm import tqdm
 
     from .flash import tonemap
 

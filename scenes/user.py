@@ -201,6 +201,7 @@ def load_user_scene(
     """The user's scene file with ``target`` made of the learnt material (textures sized like ``first``, one
     frame's maps); its sensor, integrator and emitters as they are, ``spp`` / ``res`` overriding."""
     import mitsuba as mi
+
     from ndae.export.exr import write_frame
 
     from .bsdf import register

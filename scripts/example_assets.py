@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+
 from ndae.scenes.teaser import parametric_mesh  # noqa: E402
 
 SCENE = """<scene version="3.0.0">

@@ -11,9 +11,10 @@ import jax
 import numpy as np
 import pytest
 from conftest import growing_spots, tiny_rgb_config
+from PIL import Image
+
 from ndae.pipeline.batch import BatchError, plan
 from ndae.pipeline.cli import main
-from PIL import Image
 
 ray = pytest.importorskip("ray")
 

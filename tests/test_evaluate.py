@@ -7,9 +7,10 @@ import json
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL
+from PIL import Image
+
 from ndae.metrics import non_straightness, realism
 from ndae.pipeline.cli import main
-from PIL import Image
 
 
 def identity(x):

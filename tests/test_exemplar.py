@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL, growing_spots
-from ndae.ode.exemplar import ExemplarError, load_exemplar, resample_indices
 from PIL import Image
+
+from ndae.ode.exemplar import ExemplarError, load_exemplar, resample_indices
 
 
 def _write_folder(folder, frames, suffix=".png", mode=None):

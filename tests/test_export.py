@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+
 from ndae.export.exr import CHANNELS, ExportError, read_frame, read_manifest
 from ndae.pipeline.cli import main
 
@@ -121,8 +122,9 @@ def test_export_errors(trained_run, exported, tmp_path, capsys):
 
 @pytest.mark.parametrize("variant", ["llvm_ad_rgb", "scalar_rgb"])
 def test_mitsuba_relight_matches_jax_relight(svbrdf_run, tmp_path, variant):
-    from ndae.scenes.variants import pick_variant
     from PIL import Image
+
+    from ndae.scenes.variants import pick_variant
 
     try:
         pick_variant(variant)

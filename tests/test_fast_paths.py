@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
 from ndae.ode import features as features_mod
 from ndae.ode import losses as losses_mod
 from ndae.ode.features import random_multiscale, vgg19_random

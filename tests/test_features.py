@@ -12,9 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL
+from torch_format import write_legacy, write_zip
+
 from ndae.ode import features as F
 from ndae.ode.torch_weights import UnsafePickleError, load_state_dict
-from torch_format import write_legacy, write_zip
 
 
 def _small_sd():
@@ -136,6 +137,7 @@ def test_fallback_features_synthesise_texture_structure():
     """Optimising an image from noise against one exemplar frame with the fallback features gives blobs at the
     exemplar's scale (correlation length within 2x of the exemplar's), not coloured noise (length ~1 px)."""
     import optax
+
     from ndae.ode.exemplar import load_exemplar
     from ndae.ode.losses import sliced_wasserstein
 

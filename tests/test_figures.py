@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL
+
 from ndae.metrics.figures import (
     change,
     colour_path,

@@ -8,6 +8,7 @@ import pytest
 
 mi = pytest.importorskip("mitsuba")
 import jax.numpy as jnp
+
 from ndae import renderer, scenes
 from ndae.scenes.flash import render_flash
 from ndae.scenes.variants import pick_variant

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ndae.pipeline.cli import main
 from PIL import Image
+
+from ndae.pipeline.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))
 import fuzzing  # noqa: E402
@@ -445,6 +446,7 @@ def _logged(run: Path) -> int:
 
 def test_video_encoding_does_not_fork_a_multithreaded_process(tmp_path):
     import jax.numpy as jnp
+
     from ndae.export.media import read_video_frames, write_mp4
 
     jnp.ones(3).block_until_ready()  # JAX's threads are running

@@ -8,10 +8,11 @@ import sys
 
 import numpy as np
 import pytest
+from PIL import Image
+
 from ndae.export.media import read_video_frames
 from ndae.ode.sample import frame_times, load_run, sample_images
 from ndae.pipeline.cli import main
-from PIL import Image
 
 
 def test_sample_any_size_and_deterministic(trained_run):

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
 from ndae.ode.solve import StiffODEError, check_solve, solve
 from ndae.ode.unet import UNet, UNetConfig
 

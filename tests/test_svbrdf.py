@@ -9,13 +9,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from PIL import Image
+
 from ndae import renderer
 from ndae.ode.config import preset, with_brdf
 from ndae.ode.features import load_features
 from ndae.ode.projection import SVBRDFVariant, make_variant, map_channels
 from ndae.ode.unet import UNetConfig
 from ndae.pipeline.cli import main
-from PIL import Image
 
 
 def _latent(size, diffuse, specular, au, av, height=0.0, brdf="anisotropic", free=9):

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
 from ndae.ode.checkpoint import CHECKPOINT, RunError, load_checkpoint
 from ndae.ode.config import PhaseConfig
 from ndae.ode.projection import RGBVariant
@@ -176,6 +177,7 @@ def test_warmup_training_cleans_the_first_frame(tmp_path):
     starts as the initial noise (the field is zero at initialisation) and comes measurably closer to the smooth
     steel's gradient energy."""
     from conftest import RUSTING_STEEL
+
     from ndae.metrics.figures import looks_like
     from ndae.ode.config import preset
     from ndae.ode.exemplar import load_exemplar

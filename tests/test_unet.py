@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
 from ndae.ode.config import preset
 from ndae.ode.layers import Conv, conv_valid, downsample2, upsample2
 from ndae.ode.unet import UNet, UNetConfig, count_parameters

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from ndae.export.exr import frame_name, read_frame, write_frame, write_manifest
 from ndae.pipeline.cli import main
 from ndae.pipeline.svbrdf import frame_schedule
@@ -159,6 +160,7 @@ def uv_sphere(path: Path) -> Path:
 
 def test_mesh_with_an_envmap_is_lit_by_it(red_to_blue, variant, tmp_path):
     import trimesh
+
     from ndae.scenes.user import SceneError, load_mesh, load_mesh_scene
 
     obj = uv_sphere(tmp_path / "ball.obj")

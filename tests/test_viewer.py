@@ -17,12 +17,13 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from PIL import Image
+
 from ndae import renderer
 from ndae.export.exr import frame_name, read_frame, read_manifest, write_frame, write_manifest
 from ndae.pipeline.cli import main
 from ndae.viewer import browser
 from ndae.viewer.build import CHANNELS_PER_PIXEL, blob_name
-from PIL import Image
 
 WHY_NO_BROWSER = browser.unavailable()
 needs_browser = pytest.mark.skipif(WHY_NO_BROWSER is not None, reason=f"BROWSER TESTS SKIPPED: {WHY_NO_BROWSER}")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from jaxtyping import Float
+
 from ndae import renderer
 from ndae.export.exr import ExportError
 
