@@ -156,6 +156,7 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
     import jax
     import jax.numpy as jnp
 
+    from ndae.ode.dynamics import make_dynamics
     from ndae.ode.projection import make_variant
     from ndae.ode.train import make_optimizer, make_train_step, state_template
 
@@ -167,7 +168,7 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
         cfg = dataclasses.replace(cfg, size=size)
     opt = make_optimizer(cfg.lr)
     opt_state = state_template(variant, cfg, opt)["opt_state"]
-    step = make_train_step(opt, cfg)
+    step = make_train_step(opt, cfg, make_dynamics(cfg))
     z = jax.random.normal(jax.random.PRNGKey(0), (size, size, cfg.unet.channels))
     target = jax.random.uniform(jax.random.PRNGKey(1), (cfg.size, cfg.size, 3))
     row = {"what": "train", "kind": kind, "size": size, "field": field}
@@ -195,14 +196,13 @@ def one_synth(kind: str, size: int, field: str, run: str | None, features: str) 
     import jax
     import numpy as np
 
+    from ndae.ode.dynamics import make_dynamics
     from ndae.ode.sample import _trajectory
 
     cfg, variant, model = _model(kind, field, run)
     times = jax.numpy.asarray(np.linspace(cfg.t_start, cfg.t_end, 100).astype(np.float32))
     z0 = jax.random.normal(jax.random.PRNGKey(0), (size, size, cfg.unet.channels))
-    first, med, out = _timed(
-        lambda: _trajectory(model, z0, cfg.t_warmup, cfg.t_end, times, cfg.rtol, cfg.atol, 8192), n=1
-    )
+    first, med, out = _timed(lambda: _trajectory(make_dynamics(cfg), model, z0, cfg.t_warmup, times, 8192), n=1)
     steps = int(out[1])
     return {
         "what": "synth",

@@ -191,11 +191,24 @@ def load_config(run: Path):
     return cfg, meta
 
 
-def check_kind(run: Path, kind: str) -> dict[str, Any]:
-    """The run's config, or a one-line error when the run folder holds another kind of run."""
+# what a run is, as opposed to how long it trains: resuming as another of these would mix two models in one run
+# (each with the value of the runs written before the field existed)
+IDENTITY = {"order": 1, "keyframes": 0, "until": 1.0}
+_OPTION = {"order": "--order", "keyframes": "--keyframes", "until": "--until"}
+
+
+def check_resumable(run: Path, cfg) -> dict[str, Any]:
+    """The run's config, or a one-line error when the run folder holds another kind of run, another model order or
+    other training frames than ``cfg`` asks for."""
     saved = read_config(run)
-    if saved.get("kind") != kind:
-        raise RunError(f"{Path(run) / CONFIG}: this run is of kind '{saved.get('kind')}', not '{kind}'")
+    if saved.get("kind") != cfg.kind:
+        raise RunError(f"{Path(run) / CONFIG}: this run is of kind '{saved.get('kind')}', not '{cfg.kind}'")
+    for name, default in IDENTITY.items():
+        have, want = saved.get(name, default), getattr(cfg, name)
+        if have != want:
+            raise RunError(
+                f"{Path(run) / CONFIG}: this run has {name} {have}, not {want}; resume it with {_OPTION[name]} {have}"
+            )
     return saved
 
 

@@ -97,6 +97,9 @@ class TrainConfig:
     features: str = "auto"  # "auto" (VGG-19 if its file is there, else the fallback) | "vgg19" | "random" | "pca"
     fallback_features: str = "random"  # "random" | "pca" (ode.features.exemplar_pca): what "auto" uses without VGG-19
     seed: int = 0
+    order: int = 1  # 1: the ODE dz/dt = f(t, z) (the paper's); 0: f(t, noise) is the state at t (ode.dynamics)
+    keyframes: int = 0  # train on this many frames evenly spaced in time (first and last kept); 0: every frame
+    until: float = 1.0  # train on the frames up to this fraction of [t_S, t_E] only (extrapolate past it)
     # svBRDF only: the ODE runs at crop size; each iteration averages ``crops`` random crops (local loss) or pixel
     # shuffles (init loss) of the size x size exemplar frame
     crop: int = 0
@@ -131,7 +134,9 @@ class TrainConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        losses = ("global",) if self.kind == "rgb" else ("init", "local")
+        from .projection import VARIANTS
+
+        losses = VARIANTS[self.kind].phases
         if not self.phases or any(p.loss not in losses for p in self.phases):
             raise ConfigError(f"field 'phases' must list at least one phase, each with a loss of {', '.join(losses)}")
         positive = {
@@ -162,6 +167,14 @@ class TrainConfig:
         for name in ("penalty_weight", "kinetic", "height_weight"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
+        if self.order not in (0, 1):
+            raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
+        if self.order == 0 and self.kinetic:
+            raise ConfigError("field 'kinetic' must be 0 for order 0 (there is no trajectory to integrate)")
+        if self.keyframes == 1 or self.keyframes < 0:
+            raise ConfigError(f"field 'keyframes' must be 0 (every frame) or at least 2, got {self.keyframes}")
+        if not 0 < self.until <= 1:
+            raise ConfigError(f"field 'until' must be in (0, 1], got {self.until!r}")
         m = self.unet.multiple
         if not self.t_warmup < self.t_start < self.t_end:
             raise ConfigError(
@@ -306,11 +319,15 @@ def configured(
     features: str | None = None,
     brdf: str | None = None,
     iters: int | None = None,
+    order: int = 1,
+    keyframes: int = 0,
+    until: float = 1.0,
 ) -> TrainConfig:
     """A preset with what ``ndae train`` lets a user change (``ndae batch`` uses the same): another size (svBRDF:
-    the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model and iteration count."""
+    the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model, iteration count, model
+    order and the training frames (key frames, the part of the time range)."""
     cfg = preset(kind, name)
-    changes: dict[str, Any] = {"seed": seed}
+    changes: dict[str, Any] = {"seed": seed, "order": order, "keyframes": keyframes, "until": until}
     if size:
         changes["size"] = size
         if cfg.kind == "svbrdf":

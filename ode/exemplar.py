@@ -105,7 +105,7 @@ def _read_exr(path: Path) -> np.ndarray:
     return arr.astype(np.float32)
 
 
-def _read_image(path: Path) -> np.ndarray:
+def read_image(path: Path) -> np.ndarray:
     if path.suffix.lower() == ".exr":
         return _to_float_rgb(_read_exr(path), str(path))
     try:
@@ -173,7 +173,7 @@ def read_frames(path: str | os.PathLike) -> tuple[list[np.ndarray], np.ndarray |
         )
         if ignored and not files:
             raise ExemplarError(f"{path}: no PNG/JPG/EXR frames (found {', '.join(ignored[:3])})")
-        frames = [_read_image(p) for p in files]
+        frames = [read_image(p) for p in files]
         names = [str(p) for p in files]
         stamps = next((path / n for n in TIMESTAMP_FILES if (path / n).exists()), None)
         times = _read_timestamps(stamps, len(frames)) if stamps is not None and frames else None
@@ -184,7 +184,7 @@ def read_frames(path: str | os.PathLike) -> tuple[list[np.ndarray], np.ndarray |
     elif suffix in ANIMATION_SUFFIXES:
         frames = _read_animation(path)
     elif suffix in IMAGE_SUFFIXES:
-        frames = [_read_image(path)]
+        frames = [read_image(path)]
     else:
         raise ExemplarError(f"{path}: unsupported exemplar type '{suffix}' (use GIF, WebP, MP4 or a folder of frames)")
     return frames, None, [f"{path} frame {i}" for i in range(len(frames))]
@@ -241,3 +241,18 @@ def load_exemplar(path: str | os.PathLike, size: int, n_frames: int, t_start: fl
         )
     out = np.stack([square_resize(frames[i], size) for i in keep])
     return Exemplar(frames=out, times=times, source=str(path))
+
+
+def training_frames(ex: Exemplar, keyframes: int, until: float, t_start: float, t_end: float) -> Exemplar:
+    """The frames a run trains on: those up to the fraction ``until`` of the time range, then ``keyframes`` of them
+    evenly spaced in time (first and last kept; 0: all), each with its true time."""
+    unit = (ex.times - t_start) / (t_end - t_start)
+    keep = np.flatnonzero(unit <= until + 1e-6)
+    if keyframes and len(keep) > keyframes:
+        wanted = np.linspace(ex.times[keep[0]], ex.times[keep[-1]], keyframes)
+        keep = keep[np.unique(np.abs(ex.times[keep][None, :] - wanted[:, None]).argmin(axis=1))]
+    if len(keep) < 2:
+        raise ExemplarError(
+            f"{ex.source}: only {len(keep)} frame(s) up to {until:g} of the time range; training needs at least 2"
+        )
+    return Exemplar(frames=ex.frames[keep], times=ex.times[keep], source=ex.source)

@@ -1,10 +1,14 @@
 """Projections from the latent state z to appearance, and the losses each variant trains with.
 
-The paper's own abstraction: one ODE, one trainer, one sampler; a variant is only a projection plus its losses.
-The trainer calls ``variant.loss(phase, model, z, target, key)``; the sampler calls ``variant.appearance``.
+The paper's own abstraction: one ODE, one trainer, one sampler; a variant is only a projection plus its losses
+(:class:`Variant` is the contract). The trainer calls ``variant.loss(phase, model, z, target, key)``; the sampler
+calls ``variant.appearance``; dynamics transfer calls ``picture`` / ``with_picture``.
 """
 
 from __future__ import annotations
+
+from abc import abstractmethod
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -30,12 +34,43 @@ class Model(eqx.Module):
         return self.field(t, z)
 
 
-def _noise(key: PRNGKeyArray, size: int, channels: int, std: float) -> Float[Array, "s s c"]:
-    """The initial state at t_I: Gaussian noise of standard deviation ``std`` (the paper's is 1)."""
-    return std * jax.random.normal(key, (size, size, channels))
+class Variant(eqx.Module):
+    """What the trainer, the sampler and the commands ask of a variant: a fresh model and initial noise, the size
+    the ODE runs at, the appearance of a state, and the loss of each phase it names in ``phases``.
+
+    Every variant keeps a picture in latent channels 0-2, mapped from [-1, 1] to [0, 1] (RGB: the image; svBRDF: the
+    diffuse albedo); dynamics transfer reads and replaces it."""
+
+    phases: ClassVar[tuple[str, ...]]  # the losses a training phase may name
+
+    @abstractmethod
+    def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model: ...
+
+    @abstractmethod
+    def ode_size(self, cfg) -> int: ...
+
+    @abstractmethod
+    def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]: ...
+
+    @abstractmethod
+    def loss(self, phase: str, model: Model, z, target, key) -> Float[Array, ""]: ...
+
+    def noise(self, key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
+        """The initial state at t_I: Gaussian noise of standard deviation ``noise_std`` (the paper's is 1)."""
+        return self.noise_std * jax.random.normal(key, (size, size, channels))
+
+    def picture(self, z: Float[Array, "... c"]) -> Float[Array, "... 3"]:
+        return z[..., :3] * 0.5 + 0.5
+
+    def with_picture(self, z: Float[Array, "... c"], picture: Float[Array, "... 3"]) -> Float[Array, "... c"]:
+        return jnp.concatenate([picture * 2.0 - 1.0, z[..., 3:]], axis=-1)
+
+    def picture_of(self, image: Float[Array, "h w 3"]) -> Float[Array, "h w 3"]:
+        """A displayed picture (sRGB-like, [0, 1]) in the space the picture channels hold."""
+        return image
 
 
-class RGBVariant(eqx.Module):
+class RGBVariant(Variant):
     """C = 3 + 9 channels; image = first 3 channels mapped from [-1, 1] to [0, 1]; global texture loss."""
 
     features: FeatureNet | None
@@ -43,6 +78,7 @@ class RGBVariant(eqx.Module):
     penalty_weight: float = eqx.field(static=True, default=100.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="rgb")
+    phases: ClassVar[tuple[str, ...]] = ("global",)
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
@@ -67,16 +103,13 @@ class RGBVariant(eqx.Module):
         d = LOSSES[self.distance](self.features(image), target_features, key)
         return d + self.penalty_weight * range_penalty_l1(image)
 
-    def noise(self, key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
-        return _noise(key, size, channels, self.noise_std)
-
 
 def map_channels(brdf: str) -> int:
     """Latent channels holding BRDF maps before the height channel: 8 anisotropic, 7 isotropic."""
     return {"anisotropic": 8, "isotropic": 7}[brdf]
 
 
-class SVBRDFVariant(eqx.Module):
+class SVBRDFVariant(Variant):
     """C = 9 + 9 channels (8 + 9 isotropic): channels 0-7 in [-1, 1] -> [0, 1] are diffuse RGB, specular RGB,
     roughness u, v (one roughness isotropic); the next is a raw height map; the rest are free. Appearance = flash
     render of the maps with a learned light intensity (``model.extra['log_intensity']``).
@@ -96,6 +129,7 @@ class SVBRDFVariant(eqx.Module):
     height_weight: float = eqx.field(static=True, default=1.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
+    phases: ClassVar[tuple[str, ...]] = ("init", "local")
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {"log_intensity": jnp.zeros(())})
@@ -175,8 +209,12 @@ class SVBRDFVariant(eqx.Module):
             return self._local_loss(model, z, target, key) + self._penalty(z)
         raise ValueError(f"svBRDF variant has no '{phase}' loss (init, local)")
 
-    def noise(self, key: PRNGKeyArray, size: int, channels: int) -> Float[Array, "s s c"]:
-        return _noise(key, size, channels, self.noise_std)
+    def picture_of(self, image: Float[Array, "h w 3"]) -> Float[Array, "h w 3"]:
+        """The albedo that displays as ``image``: the renderer's tone map (gamma 2.2) inverted."""
+        return jnp.power(jnp.clip(image, 0.0, 1.0), 2.2)
+
+
+VARIANTS = {"rgb": RGBVariant, "svbrdf": SVBRDFVariant}
 
 
 def make_variant(cfg, features: FeatureNet | None):

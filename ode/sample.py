@@ -6,6 +6,7 @@ Deterministic for a given run, seed, size and frame count.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 
 import equinox as eqx
@@ -18,8 +19,9 @@ from ndae import renderer
 
 from .checkpoint import CHECKPOINT, RunError, load_checkpoint, load_config
 from .config import TrainConfig
+from .dynamics import make_dynamics
 from .projection import make_variant
-from .solve import check_solve, solve
+from .solve import check_solve
 from .train import make_optimizer, state_template
 
 
@@ -57,24 +59,45 @@ SAMPLE_MAX_STEPS = 8192  # a sampled trajectory's step budget: far above any tra
 
 
 @eqx.filter_jit
-def _trajectory(model, z0, t0, t1, ts, rtol, atol, max_steps):
-    return solve(model, z0, t0, t1, ts=ts, rtol=rtol, atol=atol, max_steps=max_steps)
+def _trajectory(dynamics, model, z0, t0, ts, max_steps):
+    return dynamics.trajectory(model, z0, t0, ts, max_steps)
 
 
 def sample_latents(
-    loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0, max_steps: int = SAMPLE_MAX_STEPS
+    loaded: LoadedRun,
+    size: int,
+    times: np.ndarray,
+    seed: int = 0,
+    max_steps: int = SAMPLE_MAX_STEPS,
+    at_start: Callable[[Float[Array, "s s c"]], Float[Array, "s s c"]] | None = None,
 ) -> tuple[Float[Array, "n s s c"], int]:
-    """Latent states at ``times`` from noise of the given spatial size (any multiple of the UNet's multiple)."""
+    """Latent states at ``times`` from noise of the given spatial size (any multiple of the UNet's multiple).
+
+    The trajectory is solved in two parts, the warm-up t_I..t_S and the process t_S..t_E; ``at_start`` may replace
+    the state at t_S before the second (dynamics transfer). Times before t_S are warm-up frames."""
     cfg = loaded.config
     m = cfg.unet.multiple
     if size < m or size % m:
         raise ValueError(f"size {size} must be a positive multiple of {m} for this network")
+    times = np.asarray(times, np.float32)
+    before, after = times[times < cfg.t_start], times[times >= cfg.t_start]
+    dynamics = make_dynamics(cfg)
     z0 = loaded.variant.noise(jax.random.PRNGKey(seed), size, cfg.unet.channels)
-    zs, steps, ok = _trajectory(
-        loaded.model, z0, cfg.t_warmup, cfg.t_end, jnp.asarray(times), cfg.rtol, cfg.atol, max_steps
-    )
-    check_solve(ok, steps, max_steps, cfg.t_warmup, cfg.t_end)
-    return zs, int(steps)
+    if cfg.order == 0:
+        if len(before) or at_start is not None:
+            raise RunError(
+                f"{loaded.path / 'config.json'}: a zeroth-order run maps noise straight to each time of "
+                f"[t_S, t_E]; it has no warm-up {'frames' if len(before) else 'state to carry a picture (transfer)'}"
+            )
+        zs, steps, ok = _trajectory(dynamics, loaded.model, z0, cfg.t_start, jnp.asarray(after), max_steps)
+        return zs, int(steps)
+    warm_ts = np.append(before, np.float32(cfg.t_start))
+    warm, s1, ok = _trajectory(dynamics, loaded.model, z0, cfg.t_warmup, jnp.asarray(warm_ts), max_steps)
+    check_solve(ok, s1, max_steps, cfg.t_warmup, cfg.t_start)
+    z_start = warm[-1] if at_start is None else at_start(warm[-1])
+    zs, s2, ok = _trajectory(dynamics, loaded.model, z_start, cfg.t_start, jnp.asarray(after), max_steps)
+    check_solve(ok, s2, max_steps, cfg.t_start, cfg.t_end)
+    return jnp.concatenate([warm[:-1], zs]), int(s1) + int(s2)
 
 
 def sample_images(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) -> tuple[np.ndarray, int]:

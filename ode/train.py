@@ -2,7 +2,8 @@
 
 Iteration i of a phase with refresh rate R: k = i mod R. k = 0: fresh noise at t_I, integrate to t_S, supervise
 with the first frame. k = 1..R-1: continue from the last state (no gradient through the past) to a time drawn from
-the k-th of R-1 equal strata of [t_S, t_E]. One optimiser step per iteration: per-leaf unit-norm gradients, then
+the k-th of R-1 equal strata of [t_S, t_E] (``supervision``; ``dynamics`` says what "integrate" and "the last state"
+are for the model's order). One optimiser step per iteration: per-leaf unit-norm gradients, then
 Adam; the learning rate halves on plateaus of a periodic inference loss, down to a floor.
 
 Randomness of iteration i comes from ``fold_in(key(seed), i)``, and the checkpoint holds the whole state
@@ -33,7 +34,7 @@ from .checkpoint import (
     LOG,
     RunError,
     RunLock,
-    check_kind,
+    check_resumable,
     checkpoint_iteration,
     load_checkpoint,
     load_config,
@@ -43,11 +44,13 @@ from .checkpoint import (
     write_json,
 )
 from .config import TrainConfig
-from .exemplar import Exemplar, load_exemplar
+from .dynamics import Dynamics, make_dynamics
+from .exemplar import Exemplar, load_exemplar, training_frames
 from .features import load_features
 from .memory import check_fits, train_bytes
 from .projection import Model, make_variant
-from .solve import check_solve, solve, solve_kinetic
+from .solve import check_solve
+from .supervision import Supervision
 
 EVAL_STEP_FACTOR = 4  # a whole trajectory t_I..t_E may take this many times a training segment's step budget
 EVAL_NOISE_SEED = 7919  # the inference loss's fixed noise: seed + this, apart from every training draw
@@ -87,50 +90,28 @@ class Plateau:
         return False
 
 
-def supervision_time(cfg: TrainConfig, k: int, refresh: int, u: float) -> float:
-    """k = 0: t_S; else a uniform draw (u in [0, 1)) from the k-th of R-1 equal strata of [t_S, t_E]."""
-    if k == 0:
-        return cfg.t_start
-    width = (cfg.t_end - cfg.t_start) / (refresh - 1)
-    return cfg.t_start + width * (k - 1 + u)
-
-
-def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig) -> Callable:
+def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamics: Dynamics) -> Callable:
     @eqx.filter_jit
-    def step(variant, phase: str, model: Model, opt_state, z0, t0, t1, target, key):
+    def step(variant, phase: str, model: Model, opt_state, carry, t0, t1, target, key):
         def loss_fn(m):
-            if cfg.kinetic:
-                z1, energy, steps, ok = solve_kinetic(
-                    m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol, max_steps=cfg.max_steps
-                )
-                return variant.loss(phase, m, z1, target, key) + cfg.kinetic * energy, (z1, steps, ok)
-            z1, steps, ok = solve(m, z0, t0, t1, rtol=cfg.rtol, atol=cfg.atol, max_steps=cfg.max_steps)
-            return variant.loss(phase, m, z1, target, key), (z1, steps, ok)
+            z1, carry1, energy, steps, ok = dynamics.advance(m, carry, t0, t1)
+            return variant.loss(phase, m, z1, target, key) + cfg.kinetic * energy, (carry1, steps, ok)
 
-        (loss, (z1, steps, ok)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model)
+        (loss, (carry1, steps, ok)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model)
         params = eqx.filter(model, eqx.is_inexact_array)
         updates, opt_state = opt.update(grads, opt_state, params)
         model = eqx.apply_updates(model, updates)
-        return model, opt_state, loss, jax.lax.stop_gradient(z1), steps, ok
+        return model, opt_state, loss, carry1, steps, ok
 
     return step
 
 
-def make_eval(cfg: TrainConfig) -> Callable:
+def make_eval(cfg: TrainConfig, dynamics: Dynamics) -> Callable:
     """Inference loss: one fresh trajectory from t_I, loss at six fixed times in [t_S, t_E] (also the preview)."""
 
     @eqx.filter_jit
     def evaluate(variant, phase, model, z0, ts, targets, key):
-        zs, steps, ok = solve(
-            model,
-            z0,
-            cfg.t_warmup,
-            cfg.t_end,
-            ts=ts,
-            rtol=cfg.rtol,
-            atol=cfg.atol,
-            max_steps=EVAL_STEP_FACTOR * cfg.max_steps,
-        )
+        zs, steps, ok = dynamics.trajectory(model, z0, cfg.t_warmup, ts, EVAL_STEP_FACTOR * cfg.max_steps)
         keys = jax.random.split(key, ts.shape[0])
         losses = jax.vmap(lambda z, y, k: variant.loss(phase, model, z, y, k))(zs, targets, keys)
         images = jax.vmap(lambda z: variant.appearance(model, z))(zs)
@@ -182,7 +163,7 @@ def train(
     if run.exists() and not run.is_dir():
         raise RunError(f"--out {run}: is a file, not a run folder")
     if resume:
-        saved = check_kind(run, cfg.kind)
+        saved = check_resumable(run, cfg)
         cfg, _ = load_config(run)  # a resumed run keeps its own config ...
         if extend_to:
             cfg = cfg.extended_to(extend_to)  # ... lengthened on request
@@ -208,7 +189,8 @@ def train(
 
     cfg.check()
     check_fits(train_bytes(cfg), f"training at {cfg.size}x{cfg.size}", lambda s: train_bytes(cfg, s), cfg.unet.multiple)
-    exemplar: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
+    whole: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
+    exemplar = training_frames(whole, cfg.keyframes, cfg.until, cfg.t_start, cfg.t_end)
     features = load_features(cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames)
     variant = make_variant(cfg, features)
     opt = make_optimizer(cfg.lr)
@@ -235,7 +217,8 @@ def train(
             "exemplar": str(Path(exemplar_path).resolve()),
             "feature_net": features.info,
             "ndae_version": __version__,
-            "exemplar_times": exemplar.times.tolist(),
+            "exemplar_times": whole.times.tolist(),
+            "training_times": exemplar.times.tolist(),
             "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind},
         }
         write_json(run / CONFIG, meta)
@@ -245,7 +228,9 @@ def train(
         plateau = Plateau(float(header["lr"]), float(header["plateau_best"]), int(header["plateau_iter"]))
         opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
 
-        step_fn, eval_fn = make_train_step(opt, cfg), make_eval(cfg)
+        dynamics = make_dynamics(cfg)
+        step_fn, eval_fn = make_train_step(opt, cfg, dynamics), make_eval(cfg, dynamics)
+        supervision = Supervision(exemplar, sparse=cfg.keyframes > 0)
         frames = exemplar.frames  # numpy: indexing a device array with a new Python int would compile each time
         base_key = jax.random.PRNGKey(cfg.seed)
         eval_times = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
@@ -286,16 +271,17 @@ def train(
                     plateau = Plateau(plateau.lr if phase.lr is None else phase.lr, best_iter=i)  # a new loss: new best
                 if local == 0:
                     opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
-                k = local % phase.refresh
+                refresh = supervision.refresh(phase.refresh)
+                k = local % refresh
                 key = jax.random.fold_in(base_key, i)
                 nkey, tkey, lkey = jax.random.split(key, 3)
                 if k == 0:
                     z = variant.noise(nkey, ode_size, cfg.unet.channels)
                     t0 = cfg.t_warmup
-                t1 = supervision_time(cfg, k, phase.refresh, float(jax.random.uniform(tkey)))
-                target = frames[int(exemplar.index_at(t1))]
+                t1, j = supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
+                target = frames[j]
                 tic = time.perf_counter()
-                new_model, new_opt, loss, z1, steps, ok = step_fn(
+                new_model, new_opt, loss, carry, steps, ok = step_fn(
                     variant, phase.loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1), target, lkey
                 )
                 loss = float(loss)
@@ -317,7 +303,7 @@ def train(
                     "t0": round(t0, 4),
                     "t1": round(t1, 4),
                 }
-                model, opt_state, z, t0 = new_model, new_opt, z1, t1
+                model, opt_state, z, t0 = new_model, new_opt, carry, t1
                 losses.append(loss)
                 if (i + 1) % cfg.eval_every == 0 or i + 1 == total:
                     ev_loss, images, ev_steps, ev_ok = eval_fn(

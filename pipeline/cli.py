@@ -38,6 +38,20 @@ def _seed(v: str) -> int:
     return n
 
 
+def _keyframes(v: str) -> int:
+    n = int(v)
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"must be at least 2 (the first and the last frame), got {v}")
+    return n
+
+
+def _fraction(v: str) -> float:
+    x = float(v)
+    if not math.isfinite(x) or not 0 < x <= 1:
+        raise argparse.ArgumentTypeError(f"must be a fraction in (0, 1], got {v}")
+    return x
+
+
 def _port(v: str) -> int:
     n = int(v)
     if not 0 <= n <= 65535:
@@ -112,6 +126,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--brdf", choices=["anisotropic", "isotropic"], help="svBRDF model (default: anisotropic)")
     t.add_argument(
+        "--order",
+        type=int,
+        choices=[0, 1],
+        default=1,
+        help="1: the appearance ODE (default); 0: the same network maps noise and time straight to the appearance",
+    )
+    t.add_argument(
+        "--keyframes",
+        type=_keyframes,
+        default=0,
+        metavar="K",
+        help="train on K frames evenly spaced in time (first and last kept), with their true times",
+    )
+    t.add_argument(
+        "--until",
+        type=_fraction,
+        default=1.0,
+        metavar="U",
+        help="train on the frames up to this fraction of the time range only (e.g. 0.6; default 1)",
+    )
+    t.add_argument(
         "--resume",
         action="store_true",
         help="continue the run in --out from its last checkpoint, with its saved config",
@@ -125,6 +160,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--warmup", action="store_true", help="also write the warm-up frames from t_I")
     s.add_argument("--fps", type=_fps, default=20.0)
+
+    x = sub.add_parser(
+        "transfer", parents=[writes], help="run a trained process on a new picture (dynamics transfer, no retraining)"
+    )
+    x.add_argument("run")
+    x.add_argument("image", help="the picture the process starts from at t_S (PNG, JPG, EXR, ...)")
+    x.add_argument("--out", required=True, help="folder as `ndae sample` writes, plus target.png and transfer.json")
+    x.add_argument(
+        "--size",
+        type=_positive,
+        help="resize the picture's centre square to this (default: its own side, centre-cropped to a multiple the "
+        "network accepts)",
+    )
+    x.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
+    x.add_argument("--seed", type=_seed, default=0, help="the noise of the latent channels (as in `ndae sample`)")
+    x.add_argument("--fps", type=_fps, default=20.0)
 
     r = sub.add_parser(
         "relight", parents=[writes], help="render a trained svBRDF run's maps under novel flash positions"
@@ -217,6 +268,13 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", required=True, help="metrics JSON file")
     v.add_argument("--features", choices=["auto", "vgg19", "random"], help="feature network (default: auto)")
     v.add_argument("--seed", type=_seed, default=0)
+    v.add_argument(
+        "--table",
+        choices=["runs", "ablation"],
+        default="runs",
+        help="runs: one row per run (default); ablation: the supplement's Tab. S1 (ours, zeroth order, key frames, "
+        "isotropic; RGB and svBRDF blocks, centre and novel columns) as Markdown",
+    )
 
     y = sub.add_parser(
         "synth", parents=[writes], help="a synthetic dynamic material with relit ground truth (see --list)"
@@ -293,13 +351,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_train(a) -> dict:
-    from ndae.ode.checkpoint import check_kind
+    from ndae.ode.checkpoint import check_resumable
     from ndae.ode.config import configured
     from ndae.ode.train import train
 
-    if a.resume and (Path(a.out) / "config.json").exists():
-        check_kind(Path(a.out), a.kind)
-    cfg = configured(a.kind, a.preset, size=a.size, seed=a.seed, features=a.features, brdf=a.brdf, iters=a.iters)
+    identity = dict(order=a.order, keyframes=a.keyframes, until=a.until)
+    if a.resume and (Path(a.out) / "config.json").exists():  # another kind of run fails before the preset is built
+        check_resumable(Path(a.out), argparse.Namespace(kind=a.kind, **identity))
+    cfg = configured(
+        a.kind, a.preset, size=a.size, seed=a.seed, features=a.features, brdf=a.brdf, iters=a.iters, **identity
+    )
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None)
     print(
         f"trained {res['iters_done']}/{res['iters_total']} iterations, final loss {res['final_loss']}, "
@@ -543,12 +604,14 @@ def main(argv: list[str] | None = None) -> int:
     from .batch import cmd_batch
     from .evaluation import cmd_baseline, cmd_evaluate, cmd_synth
     from .svbrdf import cmd_export, cmd_relight, cmd_render
+    from .transfer import cmd_transfer
     from .view import cmd_view
 
     try:
         {
             "train": cmd_train,
             "sample": cmd_sample,
+            "transfer": cmd_transfer,
             "relight": cmd_relight,
             "export": cmd_export,
             "render": cmd_render,

@@ -47,8 +47,23 @@ def cmd_baseline(a) -> dict:
     return info
 
 
+def variant_label(meta: dict) -> str:
+    """What sets a run apart from the paper's model, in the words of the supplement's Tab. S1 ("ours" if nothing)."""
+    parts = []
+    if meta.get("order", 1) == 0:
+        parts.append("zeroth order")
+    if meta.get("keyframes"):
+        parts.append(f"{meta['keyframes']} key frames")
+    if meta.get("until", 1.0) < 1.0:
+        parts.append(f"until {meta['until']:g}")
+    if meta.get("brdf") == "isotropic":
+        parts.append("isotropic")
+    return ", ".join(parts) or "ours"
+
+
 def _method_frames(run: Path):
-    """(kind, label, frames (N, S, S, 3), times in [0, 1], a function light -> frames for svBRDF runs, size)."""
+    """(kind, label, frames (N, S, S, 3), times in [0, 1], a function light -> frames for svBRDF runs, size, the
+    run's config)."""
     import argparse
 
     from ndae.ode.checkpoint import read_config
@@ -59,7 +74,7 @@ def _method_frames(run: Path):
 
         info, frames = load_framewise(run)
         times = np.asarray(info["exemplar_times"])
-        return "framewise", "frame-wise (Gatys-style)", frames, times, None, info["size"]
+        return "framewise", "frame-wise (Gatys-style)", frames, times, None, info["size"], info
     from ndae.ode.sample import render_frames, sample_images, sample_maps
 
     loaded, size, times = sample_setup(argparse.Namespace(run=str(run), size=None, frames=None))
@@ -68,9 +83,24 @@ def _method_frames(run: Path):
     if cfg.kind == "svbrdf":
         maps, _ = sample_maps(loaded, size, times, seed=0)
         frames = render_frames(loaded, maps, (0.0, 0.0))
-        return "svbrdf", f"ndae svBRDF ({cfg.preset})", frames, unit, (lambda xy: render_frames(loaded, maps, xy)), size
+        relight = lambda xy: render_frames(loaded, maps, xy)
+        return "svbrdf", f"ndae svBRDF ({cfg.preset})", frames, unit, relight, size, meta
     frames, _ = sample_images(loaded, size, times, seed=0)
-    return "rgb", f"ndae RGB ({cfg.preset})", frames, unit, None, size
+    return "rgb", f"ndae RGB ({cfg.preset})", frames, unit, None, size, meta
+
+
+def frame_split(meta: dict, ex, unit: np.ndarray) -> dict[str, np.ndarray] | None:
+    """For a run trained on some frames only: which sampled frames lie past the trained range ("beyond":
+    extrapolation), and of the others which pair with a training frame ("key") and which with one between them
+    ("between": interpolation)."""
+    if "training_times" not in meta or len(meta["training_times"]) >= len(meta.get("exemplar_times", [])):
+        return None
+    t_s, t_e = meta["t_start"], meta["t_end"]
+    trained = (np.asarray(meta["training_times"]) - t_s) / (t_e - t_s)
+    paired = ex.times[ex.index_at(unit)]
+    beyond = unit > trained[-1] + 1e-6
+    key = (np.abs(paired[:, None] - trained[None, :]).min(axis=1) < 1e-4) & ~beyond
+    return {"key": key, "between": ~key & ~beyond, "beyond": beyond}
 
 
 def cmd_evaluate(a) -> dict:
@@ -103,12 +133,13 @@ def cmd_evaluate(a) -> dict:
     rows, sizes = [], set()
     for run in a.runs:
         tic = time.perf_counter()
-        kind, label, frames, unit, relight, size = _method_frames(Path(run))
+        kind, label, frames, unit, relight, size, meta = _method_frames(Path(run))
         ex = frames_of(a.exemplar, size)
         targets = ex.frames[ex.index_at(unit)]
         r = realism(features, frames, targets, seed=a.seed)
         row = {
             "method": label,
+            "variant": variant_label(meta),
             "run": str(Path(run).resolve()),
             "kind": kind,
             "size": size,
@@ -118,6 +149,13 @@ def cmd_evaluate(a) -> dict:
             "non_straightness": non_straightness(features, frames),
             **figures(frames, ex.frames, seed=a.seed).to_dict(),
         }
+        split = frame_split(meta, ex, unit)
+        if split is not None:
+            row["frames_split"] = {
+                name: {"frames": int(mask.sum()), **realism(features, frames[mask], targets[mask], seed=a.seed)}
+                for name, mask in split.items()
+                if mask.any()
+            }
         if kind == "svbrdf" and a.relit_gt:
             novel = {}
             for light in NOVEL_LIGHTS:
@@ -153,9 +191,52 @@ def cmd_evaluate(a) -> dict:
         },
         "rows": rows,
     }
+    if getattr(a, "table", "runs") == "ablation":
+        result["ablation_markdown"] = ablation_table(result)
+        print(result["ablation_markdown"])
+    else:
+        _print_table(result)
     write_json(out, result)
-    _print_table(result)
     return result
+
+
+ABLATION_ORDER = ("zeroth order", "key frames", "ours", "isotropic")
+
+
+def ablation_table(result: dict) -> str:
+    """The supplement's Tab. S1 for the evaluated runs, as Markdown: an RGB and an svBRDF block, one row per variant
+    (zeroth order, key frames, ours, isotropic; others after them), Gram and SWD at the centre flash and under novel
+    flashes (svBRDF with ground truth), non-straightness and the quality figures; key-frame runs add their error
+    on the frames they did not see (between key frames; past the trained range)."""
+    from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS
+
+    fmt = lambda v: "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+    rank = lambda r: next((i for i, n in enumerate(ABLATION_ORDER) if r["variant"].startswith(n)), len(ABLATION_ORDER))
+    cols = [
+        ("gram", "Gram"),
+        ("gram_novel", "Gram novel"),
+        ("swd", "SWD"),
+        ("swd_novel", "SWD novel"),
+        ("non_straightness", "non-straight."),
+        *FIGURE_COLUMNS,
+    ]
+    lines = [
+        f"| | variant | {' | '.join(c[1] for c in cols)} | unseen frames: Gram between / beyond |",
+        "|---|---|" + "---|" * (len(cols) + 1),
+    ]
+    for kind, block in (("rgb", "RGB"), ("svbrdf", "svBRDF"), ("framewise", "frame-wise")):
+        rows = sorted((r for r in result["rows"] if r.get("kind") == kind), key=rank)
+        for i, r in enumerate(rows):
+            split = r.get("frames_split") or {}
+            unseen = " / ".join(fmt(split.get(n, {}).get("gram")) for n in ("between", "beyond")) if split else "-"
+            cells = [block if i == 0 else "", r.get("variant", r["method"])]
+            cells += [fmt(r.get(k)) for k, _ in cols] + [unseen]
+            lines.append("| " + " | ".join(cells) + " |")
+    lines.append(
+        f"\nfeatures: {result['feature_net']['features']}; Gram/SWD: lower is more realistic; non-straightness: the "
+        f"exemplar's own is {fmt(result['rows'][-1]['non_straightness'])}"
+    )
+    return "\n".join(lines)
 
 
 def _print_table(result: dict) -> None:
@@ -163,6 +244,7 @@ def _print_table(result: dict) -> None:
 
     cols = [
         ("method", "method"),
+        ("variant", "variant"),
         *FIGURE_COLUMNS,
         ("gram", "Gram"),
         ("swd", "SWD"),

@@ -23,26 +23,33 @@ def export_maps(
     progress: bool = True,
     mitsuba_xml: bool = False,
 ) -> tuple[dict, int]:
-    """Sample the run's maps and write them into the output folder ``out`` as ``sub/frame_NNNN.exr`` +
-    ``sub/manifest.json`` (and ``sub/ndae_bsdf.xml``, a Mitsuba fragment); returns (manifest, steps)."""
+    """Sample the run's maps and write them as :func:`write_maps` does; returns (manifest, steps)."""
+    from ndae.ode.sample import sample_maps
+
+    maps, steps = sample_maps(loaded, size, times, seed=seed)
+    manifest = write_maps(loaded, maps, times, seed, out, sub, half=half, png=png, progress=progress)
+    if mitsuba_xml:
+        from ndae.export.exr import MITSUBA_FRAGMENT, mitsuba_fragment
+
+        path = out.path(f"{sub}/{MITSUBA_FRAGMENT}" if sub else MITSUBA_FRAGMENT)
+        path.write_text(mitsuba_fragment(path.parent, len(times)))
+    return manifest, steps
+
+
+def write_maps(
+    loaded, maps, times, seed, out, sub: str = "", half: bool = False, png: int | None = None, progress: bool = True
+) -> dict:
+    """Per-frame maps (leading axis = frame) into the output folder ``out`` as ``sub/frame_NNNN.exr`` +
+    ``sub/manifest.json`` (and ``sub/png/`` maps with ``png``); returns the manifest."""
     from tqdm import tqdm
 
     from ndae import renderer
-    from ndae.export.exr import (
-        CHANNELS,
-        MANIFEST,
-        MITSUBA_FRAGMENT,
-        frame_name,
-        mitsuba_fragment,
-        write_frame,
-        write_manifest,
-        write_png_maps,
-    )
+    from ndae.export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest, write_png_maps
     from ndae.ode import __version__
-    from ndae.ode.sample import normals, sample_maps
+    from ndae.ode.sample import normals
 
     at = lambda name: out.path(f"{sub}/{name}" if sub else name)
-    maps, steps = sample_maps(loaded, size, times, seed=seed)
+    size = int(maps.height.shape[1])
     ns = normals(maps)
     frames = []
     for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True, disable=not progress):
@@ -82,9 +89,7 @@ def export_maps(
         "png_maps": f"{png}-bit in png/ (height min-max normalised per frame, see height_range)" if png else None,
     }
     write_manifest(at(MANIFEST).parent, manifest)
-    if mitsuba_xml:
-        at(MITSUBA_FRAGMENT).write_text(mitsuba_fragment(at(MITSUBA_FRAGMENT).parent, len(times)))
-    return manifest, steps
+    return manifest
 
 
 def cmd_export(a) -> dict:

@@ -13,21 +13,46 @@ import pytest
 
 from ndae.ode.checkpoint import CHECKPOINT, RunError, load_checkpoint
 from ndae.ode.config import PhaseConfig
+from ndae.ode.exemplar import Exemplar
 from ndae.ode.projection import RGBVariant
 from ndae.ode.sample import load_run
 from ndae.ode.solve import StiffODEError
-from ndae.ode.train import NaNLossError, Plateau, supervision_time, train
+from ndae.ode.supervision import Supervision
+from ndae.ode.train import NaNLossError, Plateau, train
 
 
 def _params(run):
     return [np.asarray(x) for x in jax.tree_util.tree_leaves(eqx.filter(load_run(run).model, eqx.is_inexact_array))]
 
 
-def test_stratified_supervision_times(tiny_config):
-    cfg = dataclasses.replace(tiny_config, t_start=0.0, t_end=5.0)
-    assert supervision_time(cfg, 0, 6, 0.7) == 0.0
-    assert supervision_time(cfg, 1, 6, 0.0) == 0.0 and supervision_time(cfg, 1, 6, 0.999) == pytest.approx(0.999)
-    assert supervision_time(cfg, 5, 6, 0.5) == pytest.approx(4.5)
+def _exemplar(times):
+    return Exemplar(np.zeros((len(times), 1, 1, 3), np.float32), np.asarray(times, np.float32), "x")
+
+
+def test_stratified_supervision_times():
+    dense = Supervision(_exemplar(np.linspace(0.0, 5.0, 11)), sparse=False)  # frames every 0.5
+    assert dense.refresh(6) == 6 and dense.pick(0, 6, 0.7) == (0.0, 0)
+    assert dense.pick(1, 6, 0.0) == (0.0, 0)
+    t, j = dense.pick(1, 6, 0.999)
+    assert t == pytest.approx(0.999) and j == 1  # the frame shown at t: the last one at or before it
+    t, j = dense.pick(5, 6, 0.5)
+    assert t == pytest.approx(4.5) and j == 9
+    # trained on the first 60% only (frames up to t = 3): the strata divide [0, 3]
+    assert dense.__class__(_exemplar(np.linspace(0.0, 3.0, 7)), False).pick(5, 6, 0.999)[0] == pytest.approx(2.9994)
+
+
+def test_key_frame_supervision_uses_frame_times_in_increasing_order():
+    keys = Supervision(_exemplar([0.0, 1.0, 2.5, 3.75, 5.0]), sparse=True)
+    r = keys.refresh(6)
+    assert r == 5  # a cycle no longer than there are key frames: one per stratum
+    for u in (0.0, 0.5, 0.999):
+        picks = [keys.pick(k, r, u) for k in range(r)]
+        assert picks == [(0.0, 0), (1.0, 1), (2.5, 2), (3.75, 3), (5.0, 4)]
+    many = Supervision(_exemplar(np.arange(20.0)), sparse=True)  # 19 later frames over 5 strata: 3 or 4 each
+    draws = {k: {many.pick(k, 6, u)[1] for u in np.linspace(0, 0.999, 50)} for k in range(1, 6)}
+    assert sorted(set().union(*draws.values())) == list(range(1, 20))  # every frame can be drawn ...
+    assert all(max(draws[k]) < min(draws[k + 1]) for k in range(1, 5))  # ... and the strata keep times increasing
+    assert all(many.pick(k, 6, u)[0] == many.pick(k, 6, u)[1] for k in range(6) for u in (0.1, 0.9))
 
 
 def test_plateau_halves_with_floor():
@@ -136,8 +161,8 @@ def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
     counts = []
     original = T.make_train_step
 
-    def counting(opt, cfg):
-        step = original(opt, cfg)
+    def counting(opt, cfg, dynamics):
+        step = original(opt, cfg, dynamics)
         counts.append(step)
         return step
 

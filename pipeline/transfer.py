@@ -1,0 +1,123 @@
+"""``ndae transfer RUN IMAGE``: a trained process run on a new picture (ode/transfer.py), written as ``ndae sample``
+writes (RGB: frames/; svBRDF: centre/, maps/, relit/<light>/ and an export/ folder for ``render`` and ``view``)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .commands import intensity, write_sequence
+
+
+def target_picture(path: str | Path, size: int | None, multiple: int) -> np.ndarray:
+    """The picture, centre-cropped to a square; resized to ``size`` if given, else cropped further to the largest
+    side the network accepts (a multiple of ``multiple``)."""
+    from ndae.ode.exemplar import ExemplarError, read_image, square_resize
+
+    image = read_image(Path(path))
+    side = min(image.shape[:2])
+    if size is None:
+        size = side // multiple * multiple
+        if size == 0:
+            raise ExemplarError(f"{path}: {image.shape[1]}x{image.shape[0]} is smaller than the network's {multiple}")
+        if size != side:
+            y, x = (image.shape[0] - size) // 2, (image.shape[1] - size) // 2
+            return image[y : y + size, x : x + size]
+    return square_resize(image, size)
+
+
+def cmd_transfer(a) -> dict:
+    import jax
+
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.checkpoint import write_json
+    from ndae.ode.memory import check_fits, sample_bytes
+    from ndae.ode.sample import frame_times, load_run
+    from ndae.ode.transfer import transfer_latents
+
+    if not Path(a.image).is_file():
+        raise ValueError(f"{a.image}: no such image file")
+    loaded = load_run(a.run)
+    cfg = loaded.config
+    if cfg.order == 0:
+        raise ValueError(
+            f"{Path(a.run) / 'config.json'}: a zeroth-order run has no state to carry a picture; transfer needs an "
+            f"ODE run (order 1)"
+        )
+    picture = target_picture(a.image, a.size, cfg.unet.multiple)
+    size = picture.shape[0]
+    if size % cfg.unet.multiple:
+        raise ValueError(f"--size {size} must be a multiple of {cfg.unet.multiple} for this network")
+    n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
+    check_fits(sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n), 1)
+    times = frame_times(cfg, n)
+    out = OutputFolder.open(a.out, "transfer", overwrite=a.overwrite)
+    tic = time.perf_counter()
+    variant = loaded.variant
+    zs, encoding, steps = transfer_latents(loaded, variant.picture_of(picture), times, seed=a.seed)
+    info = {
+        "format": "ndae-transfer",
+        "run": str(Path(a.run).resolve()),
+        "image": str(Path(a.image).resolve()),
+        "kind": cfg.kind,
+        "iteration": loaded.iteration,
+        "size": size,
+        "seed": a.seed,
+        "times": [round(float(t), 6) for t in times],
+        "replaced": "the image (latent channels 0-2)"
+        if cfg.kind == "rgb"
+        else "the diffuse albedo (channels 0-2; the picture linearised with gamma 2.2); specular, roughness and "
+        "height are the sampled state's",
+        "encoding": encoding.to_dict(),
+        "solver_steps": steps,
+    }
+    from PIL import Image
+
+    from ndae.export.media import to_uint8
+
+    with out:
+        Image.fromarray(to_uint8(picture)).save(out.path("target.png"))
+        if cfg.kind == "svbrdf":
+            info.update(_write_svbrdf(loaded, zs, times, a, out))
+        else:
+            frames = np.clip(np.asarray(jax.vmap(lambda z: variant.appearance(loaded.model, z))(zs)), 0.0, 1.0)
+            write_sequence(frames, out, "frames", "transfer.mp4", a.fps)
+            info["frames"] = str(out.root / "frames")
+        info["seconds"] = round(time.perf_counter() - tic, 3)
+        write_json(out.path("transfer.json"), info)
+    print(
+        f"transferred {Path(a.run).name}'s process onto {Path(a.image).name}: {n} frames at {size}x{size} in "
+        f"{info['seconds']:.1f} s ({steps} solver steps) -> {out.root}/"
+    )
+    return info
+
+
+def _write_svbrdf(loaded, zs, times, a, out) -> dict:
+    """Centre renders, map sheets, novel-flash renders and an export folder of the transferred maps."""
+    import jax
+
+    from ndae import renderer
+    from ndae.export.maps import SHEET_ORDER, map_sheets
+    from ndae.ode.sample import normals, render_frames
+    from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
+
+    from .svbrdf import write_maps
+
+    maps = renderer.SvbrdfMaps(*(np.asarray(x) for x in jax.vmap(loaded.variant.maps)(zs)))
+    write_sequence(render_frames(loaded, maps, (0.0, 0.0)), out, "centre", "centre.mp4", a.fps)
+    sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
+    write_sequence(sheets, out, "maps", "maps.mp4", a.fps)
+    for light in NOVEL_LIGHTS:
+        write_sequence(render_frames(loaded, maps, LIGHTS[light]), out, f"relit/{light}", None, a.fps)
+    write_maps(loaded, maps, times, a.seed, out, "export", png=8, progress=False)
+    return {
+        "brdf": loaded.config.brdf,
+        "light_intensity": intensity(loaded),
+        "centre": str(out.root / "centre"),
+        "maps": str(out.root / "maps"),
+        "map_sheet_order": list(SHEET_ORDER),
+        "relit": str(out.root / "relit"),
+        "export": str(out.root / "export"),
+    }
