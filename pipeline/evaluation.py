@@ -200,18 +200,18 @@ def cmd_evaluate(a) -> dict:
     return result
 
 
-ABLATION_ORDER = ("zeroth order", "key frames", "ours", "isotropic")
+ABLATION_ORDER = ("zeroth order", "isotropic", "key frames", "ours")  # the supplement's row order
 
 
 def ablation_table(result: dict) -> str:
     """The supplement's Tab. S1 for the evaluated runs, as Markdown: an RGB and an svBRDF block, one row per variant
-    (zeroth order, key frames, ours, isotropic; others after them), Gram and SWD at the centre flash and under novel
+    (zeroth order, isotropic, key frames, ours; others after them), Gram and SWD at the centre flash and under novel
     flashes (svBRDF with ground truth), non-straightness and the quality figures; key-frame runs add their error
     on the frames they did not see (between key frames; past the trained range)."""
     from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS
 
     fmt = lambda v: "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
-    rank = lambda r: next((i for i, n in enumerate(ABLATION_ORDER) if r["variant"].startswith(n)), len(ABLATION_ORDER))
+    rank = lambda r: next((i for i, n in enumerate(ABLATION_ORDER) if n in r.get("variant", "")), len(ABLATION_ORDER))
     cols = [
         ("gram", "Gram"),
         ("gram_novel", "Gram novel"),
