@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from ndae.ode.checkpoint import CHECKPOINT, checkpoint_iteration
 from ndae.ode.config import configured
+from ndae.ode.features import WeightsSource
 from ndae.ode.train import train
 from ndae.pipeline.cli import BUNDLED, _positive
 from ndae.pipeline.cli import main as ndae
@@ -38,7 +40,7 @@ def train_variant(exemplar: Path, kind: str, options: dict, run: Path, preset: s
     if done is not None and done >= cfg.iters:
         return 0.0
     tic = time.perf_counter()
-    train(exemplar, run, cfg, resume=(run / "config.json").exists())
+    train(exemplar, run, cfg, resume=(run / "config.json").exists(), weights=WeightsSource.from_environ(os.environ))
     return time.perf_counter() - tic
 
 

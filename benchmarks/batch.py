@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import time
 from pathlib import Path
@@ -59,20 +60,23 @@ def main() -> None:
         exemplars.append({"name": name, "path": f"{name}{path.suffix}"})
     (src / "batch.json").write_text(json.dumps({"defaults": {"kind": "rgb", "iters": a.iters}, "exemplars": exemplars}))
 
+    from ndae.ode.features import WeightsSource
     from ndae.pipeline.batch import Job, plan, run_batch, run_job
+
+    weights = WeightsSource.from_environ(os.environ)
 
     jobs = plan(src / "batch.json", {})
     row = {"exemplars": len(jobs), "iters": a.iters, "cpus_per_run": a.cpus_per_run, **ray_overhead()}
 
     tic = time.perf_counter()
-    results = run_batch(jobs, out / "batch", cpus=a.cpus_per_run)
+    results = run_batch(jobs, out / "batch", cpus=a.cpus_per_run, weights=weights)
     row["batch_s"] = round(time.perf_counter() - tic, 1)
     row["batch_task_s"] = [r.get("wall_s") for r in results]
     assert all(r["status"] == "done" for r in results), results
 
     tic = time.perf_counter()
     for job in jobs:
-        r = run_job(Job(**{**job.__dict__}), str(out / "sequential"), export=False, evaluate=False)
+        r = run_job(Job(**{**job.__dict__}), str(out / "sequential"), export=False, evaluate=False, weights=weights)
         assert r["status"] == "done", r
     row["sequential_s"] = round(time.perf_counter() - tic, 1)
     row["speed_up"] = round(row["sequential_s"] / row["batch_s"], 2)

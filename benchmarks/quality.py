@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import shutil
 import sys
 import time
@@ -26,7 +27,7 @@ from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
 from ndae.metrics.figures import figures  # noqa: E402
 from ndae.ode.config import preset  # noqa: E402
 from ndae.ode.exemplar import load_exemplar  # noqa: E402
-from ndae.ode.features import load_features  # noqa: E402
+from ndae.ode.features import WeightsSource, load_features  # noqa: E402
 from ndae.ode.sample import frame_times, load_run, sample_images  # noqa: E402
 from ndae.ode.train import train  # noqa: E402
 from ndae.pipeline.cli import _positive  # noqa: E402
@@ -61,7 +62,7 @@ def train_and_score(
     run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}_s{seed}"
     shutil.rmtree(run, ignore_errors=True)
     tic = time.perf_counter()
-    train(exemplar, run, cfg, progress=False)
+    train(exemplar, run, cfg, progress=False, weights=WeightsSource.from_environ(os.environ))
     train_s = time.perf_counter() - tic
     log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     loaded = load_run(run)
@@ -94,7 +95,8 @@ def main() -> None:
     p.add_argument("--out", default="/tmp/ndae_quality")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
-    features = load_features("auto", seed=0, quiet=True)  # one fixed feature net for every row
+    weights = WeightsSource.from_environ(os.environ)
+    features = load_features("auto", seed=0, quiet=True, weights=weights)  # one fixed feature net for every row
     rows = []
     for exemplar in a.exemplars:
         ex = None

@@ -13,6 +13,7 @@ thing with a marker of its own (``FILE.ndae-output.json``) and the group's names
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -147,6 +148,11 @@ class OutputFolder:
         """Claim ``sub/prefix_0000.ext`` ... for ``n`` frames."""
         return [self.path(f"{sub}/{prefix}_{i:04d}.{ext}" if sub else f"{prefix}_{i:04d}.{ext}") for i in range(n)]
 
+    def within(self, sub: str) -> Subfolder:
+        """The same output seen from its folder ``sub``: a writer of one command's layout can fill a part of
+        another's (the demo's ``sample/``), under this folder's one marker."""
+        return Subfolder(self, sub)
+
     def stale(self) -> list[Path]:
         """Files of the earlier output that this one did not rewrite."""
         return [self.root / r for r in sorted(self.previous - self.written)]
@@ -202,3 +208,21 @@ def check_output_file(path: str | Path, fmt: str, *, overwrite: bool = False, op
     _mkdir(path.parent, f"{option} ")
     _probe_writable(path.parent)
     return path
+
+
+@dataclasses.dataclass(frozen=True)
+class Subfolder:
+    """A folder inside an :class:`OutputFolder`, with the same ``root`` / ``path`` / ``sequence``."""
+
+    parent: OutputFolder
+    sub: str
+
+    @property
+    def root(self) -> Path:
+        return self.parent.root / self.sub
+
+    def path(self, rel: str) -> Path:
+        return self.parent.path(f"{self.sub}/{rel}")
+
+    def sequence(self, sub: str, n: int, prefix: str = "frame", ext: str = "png") -> list[Path]:
+        return self.parent.sequence(f"{self.sub}/{sub}" if sub else self.sub, n, prefix, ext)

@@ -19,10 +19,12 @@ a pyramid gives the receptive fields of large filters (5, 10, 20, 40, ... px) at
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import sys
 import urllib.request
+from collections.abc import Mapping
 from pathlib import Path
 
 import equinox as eqx
@@ -204,8 +206,23 @@ def vgg19_random(seed: int = 0, width_divisor: int = 1) -> FeatureNet:
     return FeatureNet("vgg19", tuple(weights), info)
 
 
-def cache_dir() -> Path:
-    return Path(os.environ.get("NDAE_CACHE", Path.home() / ".cache" / "ndae"))
+@dataclasses.dataclass(frozen=True)
+class WeightsSource:
+    """Where pretrained VGG-19 weights are looked for, and whether they may be downloaded. The command line builds
+    it from the environment (:meth:`from_environ`); the library only uses what it is given."""
+
+    cache: Path = Path.home() / ".cache" / "ndae"  # downloads and the verified .npz copy go here
+    file: Path | None = None  # a weights file named by the user, looked at first
+    offline: bool = False  # never download
+
+    @classmethod
+    def from_environ(cls, environ: Mapping[str, str]) -> WeightsSource:
+        """``NDAE_CACHE`` (the cache folder), ``NDAE_VGG19`` (a weights file), ``NDAE_OFFLINE`` (1/true/yes)."""
+        return cls(
+            cache=Path(environ["NDAE_CACHE"]) if environ.get("NDAE_CACHE") else cls.cache,
+            file=Path(environ["NDAE_VGG19"]) if environ.get("NDAE_VGG19") else None,
+            offline=environ.get("NDAE_OFFLINE", "").lower() in ("1", "true", "yes"),
+        )
 
 
 def sha256_of(path: Path) -> str:
@@ -246,17 +263,15 @@ def _download(url: str, dest: Path, timeout: float = 10.0) -> None:
     os.replace(tmp, dest)
 
 
-def find_vgg19_file() -> Path | None:
-    candidates = []
-    if os.environ.get("NDAE_VGG19"):
-        candidates.append(Path(os.environ["NDAE_VGG19"]))
-    candidates += [cache_dir() / VGG19_FILE, Path.home() / ".cache" / "torch" / "hub" / "checkpoints" / VGG19_FILE]
+def find_vgg19_file(source: WeightsSource) -> Path | None:
+    candidates = [source.file] if source.file else []
+    candidates += [source.cache / VGG19_FILE, Path.home() / ".cache" / "torch" / "hub" / "checkpoints" / VGG19_FILE]
     return next((p for p in candidates if p.is_file()), None)
 
 
-def load_vgg19(path: Path) -> FeatureNet:
-    """VGG-19 from a torchvision file, through a verified ``.npz`` cache beside the other cached files."""
-    npz = cache_dir() / (path.stem + ".features.npz")
+def load_vgg19(path: Path, cache: Path) -> FeatureNet:
+    """VGG-19 from a torchvision file, through a verified ``.npz`` copy in ``cache``."""
+    npz = cache / (path.stem + ".features.npz")
     if npz.is_file() and npz.stat().st_mtime >= path.stat().st_mtime:
         with np.load(npz) as data:
             return vgg19_from_state_dict(dict(data), str(path))
@@ -282,35 +297,37 @@ def load_features(
     quiet: bool = False,
     fallback: str = "random",
     exemplar: Float[np.ndarray, "n s s 3"] | None = None,
+    weights: WeightsSource = WeightsSource(),
 ) -> FeatureNet:
-    """``auto``: VGG-19 if its file is found or can be downloaded, else the ``fallback`` (with a loud warning):
-    ``random`` (:func:`random_multiscale`) or ``pca`` (:func:`exemplar_pca` of ``exemplar``'s frames).
-    ``vgg19``: VGG-19 or an error. ``random`` / ``pca``: that fallback."""
+    """``auto``: VGG-19 if its file is found or can be downloaded (``weights`` says where and whether), else the
+    ``fallback`` (with a loud banner on stderr): ``random`` (:func:`random_multiscale`) or ``pca``
+    (:func:`exemplar_pca` of ``exemplar``'s frames). ``vgg19``: VGG-19 or an error. ``random`` / ``pca``: that
+    fallback."""
     if fallback not in FALLBACKS:
         raise ValueError(f"unknown fallback features '{fallback}' ({', '.join(FALLBACKS)})")
     if prefer in FALLBACKS:
         return _fallback(prefer, seed, exemplar)
-    path = find_vgg19_file()
-    if path is None and os.environ.get("NDAE_OFFLINE", "") not in ("1", "true", "yes"):
+    path = find_vgg19_file(weights)
+    if path is None and not weights.offline:
         try:
-            _download(VGG19_URL, cache_dir() / VGG19_FILE)
-            path = cache_dir() / VGG19_FILE
+            _download(VGG19_URL, weights.cache / VGG19_FILE)
+            path = weights.cache / VGG19_FILE
         except Exception as e:  # offline, firewalled, interrupted
             reason = f"{e.__class__.__name__}: {e}"
             path = None
             if prefer == "vgg19":
                 raise WeightsError(f"{VGG19_FILE}: not found locally and download failed ({reason})") from None
     if path is not None:
-        return load_vgg19(path)
+        return load_vgg19(path, weights.cache)
     if prefer == "vgg19":
-        raise WeightsError(f"{VGG19_FILE}: not found (set NDAE_VGG19 or put it in {cache_dir()})")
+        raise WeightsError(f"{VGG19_FILE}: not found (set NDAE_VGG19 or put it in {weights.cache})")
     net = _fallback(fallback, seed, exemplar)
     if not quiet:
         what = {"random": "seeded random multi-scale", "pca": "exemplar-PCA multi-scale"}[fallback]
         msg = (
             f"WARNING: pretrained VGG-19 ({VGG19_FILE}) unavailable; using the {what} fallback features "
             f"'{net.info['features']}'. Results and metrics are labelled accordingly. "
-            f"Put the file in {cache_dir()} or set NDAE_VGG19 to use VGG-19."
+            f"Put the file in {weights.cache} or set NDAE_VGG19 to use VGG-19."
         )
         print("\n" + "!" * 78 + "\n" + msg + "\n" + "!" * 78, file=sys.stderr)
     return net

@@ -19,7 +19,7 @@ import optax
 from . import __version__
 from .checkpoint import CONFIG, RunError, write_json
 from .exemplar import MAX_FRAMES, load_exemplar
-from .features import load_features
+from .features import WeightsSource, load_features
 from .projection import RGBVariant
 
 
@@ -34,6 +34,7 @@ def framewise(
     distance: str = "swd",
     seed: int = 0,
     progress: bool = True,
+    weights: WeightsSource = WeightsSource(),
 ) -> dict:
     """The frame-wise baseline into the output folder ``out`` (an :class:`export.outdir.OutputFolder`)."""
     from tqdm import tqdm
@@ -43,7 +44,7 @@ def framewise(
     if (out.root / CONFIG).exists():
         raise RunError(f"{out.root}: already holds a run; choose another --out")
     ex = load_exemplar(exemplar_path, size, frames or MAX_FRAMES, 0.0, 1.0)
-    feats = load_features(features, seed=seed)
+    feats = load_features(features, seed=seed, weights=weights)
     opt = optax.adam(lr)
     noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
 

@@ -46,7 +46,7 @@ from .checkpoint import (
 from .config import TrainConfig
 from .dynamics import Dynamics, make_dynamics
 from .exemplar import Exemplar, load_exemplar, training_frames
-from .features import load_features
+from .features import WeightsSource, load_features
 from .memory import check_fits, train_bytes
 from .projection import Model, make_variant
 from .solve import check_solve
@@ -106,18 +106,32 @@ def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamic
     return step
 
 
-def make_eval(cfg: TrainConfig, dynamics: Dynamics) -> Callable:
-    """Inference loss: one fresh trajectory from t_I, loss at six fixed times in [t_S, t_E] (also the preview)."""
+def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> Callable:
+    """The inference loss that drives the plateau schedule: one trajectory from fixed noise at t_I, scored at six
+    fixed times in [t_S, t_E] against the frames shown then. ``inference(variant, phase, model)`` returns (loss,
+    the six appearances (the preview), solver steps)."""
+    max_steps = EVAL_STEP_FACTOR * cfg.max_steps
+    ts = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
+    targets = exemplar.frames[exemplar.index_at(ts)]
 
     @eqx.filter_jit
     def evaluate(variant, phase, model, z0, ts, targets, key):
-        zs, steps, ok = dynamics.trajectory(model, z0, cfg.t_warmup, ts, EVAL_STEP_FACTOR * cfg.max_steps)
+        zs, steps, ok = dynamics.trajectory(model, z0, cfg.t_warmup, ts, max_steps)
         keys = jax.random.split(key, ts.shape[0])
         losses = jax.vmap(lambda z, y, k: variant.loss(phase, model, z, y, k))(zs, targets, keys)
         images = jax.vmap(lambda z: variant.appearance(model, z))(zs)
         return jnp.mean(losses), images, steps, ok
 
-    return evaluate
+    def inference(variant, phase: str, model) -> tuple[float, np.ndarray, int]:
+        size = variant.ode_size(cfg)
+        z0 = variant.noise(jax.random.PRNGKey(cfg.seed + EVAL_NOISE_SEED), size, cfg.unet.channels)
+        loss, images, steps, ok = evaluate(
+            variant, phase, model, z0, jnp.asarray(ts), targets, jax.random.PRNGKey(cfg.seed + 1)
+        )
+        check_solve(ok, steps, max_steps, cfg.t_warmup, cfg.t_end)
+        return float(loss), np.asarray(images), int(steps)
+
+    return inference
 
 
 def state_template(variant, cfg: TrainConfig, opt) -> dict[str, Any]:
@@ -140,26 +154,11 @@ def _preview(images: np.ndarray, path: Path) -> None:
     Image.fromarray((strip * 255 + 0.5).astype(np.uint8)).save(path)
 
 
-def train(
-    exemplar_path: str | Path,
-    run_dir: str | Path,
-    cfg: TrainConfig,
-    *,
-    resume: bool = False,
-    extend_to: int | None = None,
-    progress: bool = True,
-    stop_after: int | None = None,
-    time_budget: float | None = None,
-) -> dict[str, Any]:
-    """Train (or resume) a run; a resumed run uses its saved config, with ``extend_to`` total iterations if given.
-    ``stop_after`` ends early after that many iterations in total, as an interruption
-    would (the test of resume uses it); ``time_budget`` (seconds) ends early, with a checkpoint, once this call has
-    trained that long (the demo uses it to bound its wall time). The config keeps its full iteration count, so
-    ``--resume`` can finish the run."""
-    from tqdm import tqdm
-
-    run = Path(run_dir)
-    ckpt_path = run / CHECKPOINT
+def _resolve_run(
+    run: Path, cfg: TrainConfig, resume: bool, extend_to: int | None, exemplar_path
+) -> tuple[TrainConfig, str | Path]:
+    """The config and exemplar a call of :func:`train` uses: a resumed run's own (checked to be the same kind of run,
+    lengthened to ``extend_to``), else ``cfg``, in a folder that is new, empty or left by a start killed early."""
     if run.exists() and not run.is_dir():
         raise RunError(f"--out {run}: is a file, not a run folder")
     if resume:
@@ -186,12 +185,38 @@ def train(
     # a folder holding only the lock or temporaries of a start that was killed early counts as empty
     elif run.is_dir() and any(p.name != RunLock.NAME and p.suffix != ".tmp" for p in run.iterdir()):
         raise RunError(f"--out {run}: is not empty and holds no ndae run; choose a new or empty folder")
+    return cfg, exemplar_path
 
+
+def train(
+    exemplar_path: str | Path,
+    run_dir: str | Path,
+    cfg: TrainConfig,
+    *,
+    resume: bool = False,
+    extend_to: int | None = None,
+    progress: bool = True,
+    stop_after: int | None = None,
+    time_budget: float | None = None,
+    weights: WeightsSource = WeightsSource(),
+) -> dict[str, Any]:
+    """Train (or resume) a run; a resumed run uses its saved config, with ``extend_to`` total iterations if given.
+    ``stop_after`` ends early after that many iterations in total, as an interruption
+    would (the test of resume uses it); ``time_budget`` (seconds) ends early, with a checkpoint, once this call has
+    trained that long (the demo uses it to bound its wall time). The config keeps its full iteration count, so
+    ``--resume`` can finish the run. ``weights``: where VGG-19 is looked for (``features: auto`` / ``vgg19``)."""
+    from tqdm import tqdm
+
+    run = Path(run_dir)
+    ckpt_path = run / CHECKPOINT
+    cfg, exemplar_path = _resolve_run(run, cfg, resume, extend_to, exemplar_path)
     cfg.check()
     check_fits(train_bytes(cfg), f"training at {cfg.size}x{cfg.size}", lambda s: train_bytes(cfg, s), cfg.unet.multiple)
     whole: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
     exemplar = training_frames(whole, cfg.keyframes, cfg.until, cfg.t_start, cfg.t_end)
-    features = load_features(cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames)
+    features = load_features(
+        cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames, weights=weights
+    )
     variant = make_variant(cfg, features)
     opt = make_optimizer(cfg.lr)
     like = state_template(variant, cfg, opt)
@@ -229,12 +254,10 @@ def train(
         opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
 
         dynamics = make_dynamics(cfg)
-        step_fn, eval_fn = make_train_step(opt, cfg, dynamics), make_eval(cfg, dynamics)
+        step_fn, inference = make_train_step(opt, cfg, dynamics), make_inference(cfg, dynamics, exemplar)
         supervision = Supervision(exemplar, sparse=cfg.keyframes > 0)
         frames = exemplar.frames  # numpy: indexing a device array with a new Python int would compile each time
         base_key = jax.random.PRNGKey(cfg.seed)
-        eval_times = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
-        eval_targets = frames[exemplar.index_at(eval_times)]
         ode_size = like["z"].shape[0]
         total = cfg.iters
         end = total if stop_after is None else min(total, stop_after)
@@ -306,20 +329,11 @@ def train(
                 model, opt_state, z, t0 = new_model, new_opt, carry, t1
                 losses.append(loss)
                 if (i + 1) % cfg.eval_every == 0 or i + 1 == total:
-                    ev_loss, images, ev_steps, ev_ok = eval_fn(
-                        variant,
-                        phase.loss,
-                        model,
-                        variant.noise(jax.random.PRNGKey(cfg.seed + EVAL_NOISE_SEED), ode_size, cfg.unet.channels),
-                        jnp.asarray(eval_times),
-                        eval_targets,
-                        jax.random.PRNGKey(cfg.seed + 1),
-                    )
-                    check_solve(ev_ok, ev_steps, EVAL_STEP_FACTOR * cfg.max_steps, cfg.t_warmup, cfg.t_end)
-                    rec["eval_loss"], rec["eval_steps"] = float(ev_loss), int(ev_steps)
-                    if plateau.update(float(ev_loss), i + 1, cfg.plateau_patience, cfg.lr_min):
+                    ev_loss, images, ev_steps = inference(variant, phase.loss, model)
+                    rec["eval_loss"], rec["eval_steps"] = ev_loss, ev_steps
+                    if plateau.update(ev_loss, i + 1, cfg.plateau_patience, cfg.lr_min):
                         opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
-                    _preview(np.asarray(images), run / "previews" / f"iter_{i + 1:06d}.png")
+                    _preview(images, run / "previews" / f"iter_{i + 1:06d}.png")
                 log.write(json.dumps(rec) + "\n")
                 log.flush()
                 bar.set_postfix(loss=f"{loss:.4g}", steps=int(steps), lr=f"{plateau.lr:.2g}", refresh=False)

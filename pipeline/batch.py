@@ -8,7 +8,6 @@ retried by Ray and resumes from the run's last checkpoint; one exemplar's bad in
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -204,9 +203,10 @@ def _steps(job: Job, folder: Path, export: bool, evaluate: bool) -> dict[str, tu
 # -- one task
 
 
-def run_job(job: Job, root: str, export: bool, evaluate: bool) -> dict:
+def run_job(job: Job, root: str, export: bool, evaluate: bool, weights=None) -> dict:
     """Train (or resume), sample, export, evaluate one exemplar into ``root/<name>/``; what a Ray task runs.
-    Expected failures come back as ``status: failed`` with their one-line message."""
+    ``weights``: where VGG-19 is looked for (an ``ode.features.WeightsSource``, read by the driver). Expected
+    failures come back as ``status: failed`` with their one-line message."""
     from ndae.export.exr import ExportError
     from ndae.ode.checkpoint import RunError, write_json
     from ndae.ode.exemplar import ExemplarError
@@ -225,11 +225,11 @@ def run_job(job: Job, root: str, export: bool, evaluate: bool) -> dict:
         resume = (run / "config.json").exists()
         exit_after = _test_exit_after(job.name)
         if exit_after and attempts == 1:  # tests: die like a killed worker, once
-            train(job.exemplar, run, cfg, resume=resume, progress=False, stop_after=exit_after)
+            train(job.exemplar, run, cfg, resume=resume, progress=False, stop_after=exit_after, weights=weights)
             os._exit(3)
-        res = train(job.exemplar, run, cfg, resume=resume, progress=False)
+        res = train(job.exemplar, run, cfg, resume=resume, progress=False, weights=weights)
         result["iterations"] = res["iters_done"]
-        result.update(_outputs(job, folder, export, evaluate))
+        result.update(_outputs(job, folder, export, evaluate, weights))
         result["status"] = "done"
     except (ExemplarError, ExportError, RunError, StiffODEError, NaNLossError, WeightsError, ValueError, OSError) as e:
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
@@ -264,36 +264,33 @@ def _quiet(fn, *args):
         return fn(*args)
 
 
-def _outputs(job: Job, folder: Path, export: bool, evaluate: bool) -> dict:
-    """Sample (and export, evaluate) a trained run with the single-exemplar commands, skipping steps done before."""
-    from .cli import cmd_sample
-    from .evaluation import cmd_evaluate
-    from .svbrdf import cmd_export
+def _outputs(job: Job, folder: Path, export: bool, evaluate: bool, weights) -> dict:
+    """Sample (and export, evaluate) a trained run with the single-exemplar commands' library functions, skipping
+    steps done before."""
+    from ndae.export.outdir import OutputFolder, check_output_file
+    from ndae.ode.checkpoint import write_json
+
+    from .commands import sample_run, sample_setup
+    from .evaluation import evaluate_runs
+    from .svbrdf import export_maps
 
     run = str(folder / "run")
-    commands = {
-        "sample": lambda out: cmd_sample(
-            argparse.Namespace(run=run, out=str(out), size=None, frames=None, seed=0, warmup=False, fps=20.0)
-        ),
-        "export": lambda out: cmd_export(
-            argparse.Namespace(
-                run=run,
-                out=str(out),
-                size=None,
-                frames=None,
-                seed=0,
-                half=False,
-                png=None,
-                mitsuba_xml=False,
-                overwrite=False,
-            )
-        ),
-        "evaluate": lambda out: cmd_evaluate(
-            argparse.Namespace(
-                runs=[run], exemplar=job.exemplar, relit_gt=None, out=str(out), features=None, seed=0, overwrite=False
-            )
-        ),
-    }
+
+    def sample(target):
+        loaded, size, times = sample_setup(run)
+        with OutputFolder.open(target, "sample") as o:
+            sample_run(loaded, size, times, 0, o, 20.0)
+
+    def export_(target):
+        loaded, size, times = sample_setup(run)
+        with OutputFolder.open(target, "export") as o:
+            export_maps(loaded, size, times, 0, o, progress=False)
+
+    def evaluate_(target):
+        target = check_output_file(target, "ndae-metrics")
+        write_json(target, evaluate_runs([run], job.exemplar, weights=weights))
+
+    commands = {"sample": sample, "export": export_, "evaluate": evaluate_}
     out: dict[str, Any] = {"run": run}
     for step, (target, done) in _steps(job, folder, export, evaluate).items():
         if not done.is_file():
@@ -312,7 +309,7 @@ def _outputs(job: Job, folder: Path, export: bool, evaluate: bool) -> dict:
 def worker_env(cpus: float, gpus: float) -> dict[str, str]:
     """Environment of a task's worker: XLA on one thread for one CPU (no flag sizes XLA's CPU pool to N > 1, so
     larger requests are a reservation and XLA uses the node's cores); the CPU backend only without a GPU."""
-    env = {"OMP_NUM_THREADS": str(max(1, int(cpus))), "NDAE_OFFLINE": os.environ.get("NDAE_OFFLINE", "")}
+    env = {"OMP_NUM_THREADS": str(max(1, int(cpus)))}
     if cpus <= 1:
         env["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
     if not gpus:
@@ -356,8 +353,10 @@ def run_batch(
     retries: int = 2,
     export: bool = False,
     evaluate: bool = False,
+    weights=None,
 ) -> list[dict]:
-    """Run every job that is not done as a Ray task; returns one result per job, in order."""
+    """Run every job that is not done as a Ray task; returns one result per job, in order. ``weights``: where the
+    tasks look for VGG-19 (an ``ode.features.WeightsSource``; default: the default cache, downloads allowed)."""
     from tqdm import tqdm
 
     results: dict[str, dict] = {}
@@ -377,7 +376,7 @@ def run_batch(
                 retry_exceptions=False,
                 runtime_env={"env_vars": worker_env(cpus, gpus)},
             )
-            pending = {task.remote(job, str(root), export, evaluate): job for job in todo}
+            pending = {task.remote(job, str(root), export, evaluate, weights): job for job in todo}
             bar = tqdm(
                 total=len(jobs), initial=len(jobs) - len(todo), desc="batch", unit="exemplar", dynamic_ncols=True
             )
@@ -533,6 +532,7 @@ def cmd_batch(a) -> dict:
         retries=a.max_retries,
         export=a.export,
         evaluate=a.evaluate,
+        weights=a.weights,
     )
     summary = summarise(results, a.source, options)
     summary["wall_s"] = round(time.perf_counter() - tic, 1)

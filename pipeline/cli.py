@@ -6,13 +6,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import sys
 import time
 from pathlib import Path
 
 from ndae.renderer.geometry import NOVEL_LIGHTS
 
-from .commands import intensity, sample_setup, write_sequence
+from .commands import sample_args, sample_run, write_relit
 
 BUNDLED = {
     "rgb": Path(__file__).parent / "data" / "rusting_steel.webp",
@@ -22,6 +23,7 @@ BUNDLED = {
 # the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF); the
 # quick RGB preset trains in about 10 min on 2 cores
 DEMO_TRAIN_BUDGET_S = {"rgb": 13 * 60, "svbrdf": 16 * 60}
+DEMO_FPS = 20.0
 
 
 def _positive(v: str) -> int:
@@ -94,14 +96,40 @@ def build_parser() -> argparse.ArgumentParser:
         "synthesise time-varying textures as neural ODEs.",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    writes = _Parser(add_help=False)  # every command that writes an output folder or file
+    shared = _shared_options()
+    for add in (_add_train, _add_sampling, _add_svbrdf_outputs, _add_evaluation, _add_view, _add_batch, _add_demo):
+        add(sub, shared)
+    return p
+
+
+def _shared_options() -> dict[str, argparse.ArgumentParser]:
+    """Options several commands take, as argparse parents: ``writes`` (every command that writes a folder or file),
+    ``sampling`` (the run, size, frames and seed that fix a sampled sequence), ``video`` and ``mitsuba``."""
+    writes = _Parser(add_help=False)
     writes.add_argument(
         "--overwrite",
         action="store_true",
         help="write into a non-empty folder (or over a file) ndae did not write; only ndae's own file "
         "names are replaced, nothing else there is touched",
     )
+    sampling = _Parser(add_help=False)
+    sampling.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
+    sampling.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
+    sampling.add_argument(
+        "--seed", type=_seed, default=0, help="the sampling seed: the same seed, size and frames give the same maps"
+    )
+    video = _Parser(add_help=False)
+    video.add_argument("--fps", type=_fps, default=20.0, help="frames per second of the videos (default 20)")
+    mitsuba = _Parser(add_help=False)
+    mitsuba.add_argument(
+        "--variant",
+        choices=["scalar_rgb", "llvm_ad_rgb"],
+        help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)",
+    )
+    return {"writes": writes, "sampling": sampling, "video": video, "mitsuba": mitsuba}
 
+
+def _add_train(sub, shared) -> None:
     t = sub.add_parser("train", help="learn an appearance ODE from an exemplar time-lapse")
     t.add_argument("exemplar", help="GIF / animated WebP / MP4, or a folder of PNG/JPG/EXR frames")
     t.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
@@ -152,17 +180,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue the run in --out from its last checkpoint, with its saved config",
     )
 
-    s = sub.add_parser("sample", parents=[writes], help="synthesise a new instance from a trained run")
+
+def _add_sampling(sub, shared) -> None:
+    s = sub.add_parser(
+        "sample",
+        parents=[shared["writes"], shared["sampling"], shared["video"]],
+        help="synthesise a new instance from a trained run",
+    )
     s.add_argument("run")
     s.add_argument("--out", required=True)
-    s.add_argument("--size", type=_positive, help="spatial size (default: the training size)")
-    s.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--warmup", action="store_true", help="also write the warm-up frames from t_I")
-    s.add_argument("--fps", type=_fps, default=20.0)
 
     x = sub.add_parser(
-        "transfer", parents=[writes], help="run a trained process on a new picture (dynamics transfer, no retraining)"
+        "transfer",
+        parents=[shared["writes"], shared["video"]],
+        help="run a trained process on a new picture (dynamics transfer, no retraining)",
     )
     x.add_argument("run")
     x.add_argument("image", help="the picture the process starts from at t_S (PNG, JPG, EXR, ...)")
@@ -175,10 +207,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     x.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
     x.add_argument("--seed", type=_seed, default=0, help="the noise of the latent channels (as in `ndae sample`)")
-    x.add_argument("--fps", type=_fps, default=20.0)
 
+
+def _add_svbrdf_outputs(sub, shared) -> None:
     r = sub.add_parser(
-        "relight", parents=[writes], help="render a trained svBRDF run's maps under novel flash positions"
+        "relight",
+        parents=[shared["writes"], shared["sampling"], shared["video"], shared["mitsuba"]],
+        help="render a trained svBRDF run's maps under novel flash positions",
     )
     r.add_argument("run")
     r.add_argument("--out", required=True, help="one folder of numbered PNGs (and an MP4) per light")
@@ -196,29 +231,15 @@ def build_parser() -> argparse.ArgumentParser:
         default="jax",
         help="jax: the in-house renderer; mitsuba: the ndae BSDF plugin from exported EXR maps",
     )
-    r.add_argument(
-        "--variant",
-        choices=["scalar_rgb", "llvm_ad_rgb"],
-        help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)",
-    )
     r.add_argument("--spp", type=_positive, default=16, help="Mitsuba samples per pixel")
-    r.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
-    r.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    r.add_argument(
-        "--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps"
-    )
-    r.add_argument("--fps", type=_fps, default=20.0)
 
     e = sub.add_parser(
-        "export", parents=[writes], help="write a trained svBRDF run's maps as an EXR sequence + manifest"
+        "export",
+        parents=[shared["writes"], shared["sampling"]],
+        help="write a trained svBRDF run's maps as an EXR sequence + manifest",
     )
     e.add_argument("run")
     e.add_argument("--out", required=True, help="folder: frame_NNNN.exr, manifest.json (and png/ with --png)")
-    e.add_argument("--size", type=_positive, help="spatial size (default: the exemplar size)")
-    e.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    e.add_argument(
-        "--seed", type=_seed, default=0, help="the same seed, size and frames as `ndae sample` give its maps"
-    )
     e.add_argument("--half", action="store_true", help="half-float channels instead of float32")
     e.add_argument("--png", type=int, choices=[8, 16], help="also write 8- or 16-bit PNG map sets per frame")
     e.add_argument(
@@ -228,7 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     g = sub.add_parser(
-        "render", parents=[writes], help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene"
+        "render",
+        parents=[shared["writes"], shared["video"], shared["mitsuba"]],
+        help="Mitsuba renders over time: the flat flash-lit sample or a teaser 3D scene",
     )
     g.add_argument("source", metavar="RUN_OR_EXPORT", help="an svBRDF run folder or an `ndae export` folder")
     g.add_argument(
@@ -244,11 +267,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g.add_argument("--loop", action="store_true", help="play forward then back, for a clip that loops")
     g.add_argument("--out", required=True, help="FILE.mp4 (FILE.gif, FILE_triptych.png and FILE.json next to it)")
-    g.add_argument(
-        "--variant",
-        choices=["scalar_rgb", "llvm_ad_rgb"],
-        help="Mitsuba variant (default: llvm_ad_rgb where libLLVM works, else scalar_rgb)",
-    )
     g.add_argument("--spp", type=_positive, help="samples per pixel (default: 32 teaser / 16 flash; 4 in scalar_rgb)")
     g.add_argument(
         "--frames", type=_positive, help="output frames, evenly in time over the sequence (default: one per frame)"
@@ -257,10 +275,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--light", default="centre", help="flash scene: the light, as for relight (default: centre)")
     g.add_argument("--size", type=_positive, help="from a run: map size to export (default: the exemplar size)")
     g.add_argument("--seed", type=_seed, default=0, help="from a run: the sampling seed")
-    g.add_argument("--fps", type=_fps, default=20.0)
 
+
+def _add_evaluation(sub, shared) -> None:
     v = sub.add_parser(
-        "evaluate", parents=[writes], help="the paper's metrics (Gram, SWD, non-straightness) for one or more runs"
+        "evaluate",
+        parents=[shared["writes"]],
+        help="the paper's metrics (Gram, SWD, non-straightness) for one or more runs",
     )
     v.add_argument("runs", nargs="+", metavar="RUN", help="ndae runs (rgb, svbrdf) and/or frame-wise baseline runs")
     v.add_argument("--exemplar", required=True, help="the exemplar the runs were trained on")
@@ -277,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     y = sub.add_parser(
-        "synth", parents=[writes], help="a synthetic dynamic material with relit ground truth (see --list)"
+        "synth", parents=[shared["writes"]], help="a synthetic dynamic material with relit ground truth (see --list)"
     )
     y.add_argument("name", nargs="?", help="rust, varnish or patina")
     y.add_argument("--list", action="store_true", help="list the materials")
@@ -287,7 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--seed", type=_seed, default=0)
 
     b = sub.add_parser(
-        "baseline", parents=[writes], help="baselines to compare with; `framewise`: per-frame texture optimisation"
+        "baseline",
+        parents=[shared["writes"]],
+        help="baselines to compare with; `framewise`: per-frame texture optimisation",
     )
     b.add_argument("method", choices=["framewise"])
     b.add_argument("exemplar")
@@ -298,19 +321,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--features", choices=["auto", "vgg19", "random"])
     b.add_argument("--seed", type=_seed, default=0)
 
+
+def _add_view(sub, shared) -> None:
     w = sub.add_parser(
-        "view", parents=[writes], help="an interactive WebGL2 viewer (time, light, maps, tiling) in the browser"
+        "view",
+        parents=[shared["writes"], shared["sampling"]],
+        help="an interactive WebGL2 viewer (time, light, maps, tiling) in the browser",
     )
     w.add_argument(
         "source", metavar="RUN_OR_EXPORT", help="a run folder, an `ndae export` folder, or a viewer folder to serve"
     )
     w.add_argument("--out", help="viewer folder: index.html, view.js, view.json, maps/ (default: SOURCE_view)")
-    w.add_argument("--size", type=_positive, help="from a run: spatial size (default: the exemplar size)")
-    w.add_argument("--frames", type=_positive, help="frames over [t_S, t_E] (default: as many as the exemplar)")
-    w.add_argument("--seed", type=_seed, default=0, help="from a run: the sampling seed (as in `ndae export`)")
     w.add_argument("--serve", action="store_true", help="serve the folder on 127.0.0.1 until Ctrl-C")
     w.add_argument("--port", type=_port, default=0, help="port for --serve (default: a free one)")
 
+
+def _add_batch(sub, shared) -> None:
     bt = sub.add_parser("batch", help="train (sample, export, evaluate) many exemplars as Ray tasks, resumably")
     bt.add_argument("source", help="a folder of exemplars (files, frame folders) or a manifest (.json / .toml)")
     bt.add_argument("--out", required=True, help="batch root: ROOT/<name>/{run,sample,export}, ROOT/summary.json")
@@ -336,7 +362,11 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--evaluate", action="store_true", help="also `ndae evaluate` each run (ROOT/<name>/metrics.json)")
     bt.add_argument("--dry-run", action="store_true", help="print the plan and each exemplar's state; run nothing")
 
-    d = sub.add_parser("demo", parents=[writes], help="the whole pipeline on a bundled exemplar, sized for a CPU")
+
+def _add_demo(sub, shared) -> None:
+    d = sub.add_parser(
+        "demo", parents=[shared["writes"]], help="the whole pipeline on a bundled exemplar, sized for a CPU"
+    )
     d.add_argument("--out", default="demo_out")
     d.add_argument(
         "--kind",
@@ -347,7 +377,6 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--iters", type=_positive, help="override the quick preset's iteration count")
     d.add_argument("--size", type=_positive, help=argparse.SUPPRESS)
     d.add_argument("--exemplar", help=argparse.SUPPRESS)
-    return p
 
 
 def cmd_train(a) -> dict:
@@ -361,7 +390,7 @@ def cmd_train(a) -> dict:
     cfg = configured(
         a.kind, a.preset, size=a.size, seed=a.seed, features=a.features, brdf=a.brdf, iters=a.iters, **identity
     )
-    res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None)
+    res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None, weights=a.weights)
     print(
         f"trained {res['iters_done']}/{res['iters_total']} iterations, final loss {res['final_loss']}, "
         f"features {res['features']}; run in {a.out}"
@@ -370,59 +399,18 @@ def cmd_train(a) -> dict:
 
 
 def cmd_sample(a) -> dict:
-    from ndae.export.media import video_upscale, write_gif
     from ndae.export.outdir import OutputFolder
-    from ndae.ode.checkpoint import write_json
-    from ndae.ode.sample import sample_images
 
-    out = OutputFolder.open(a.out, "sample", overwrite=getattr(a, "overwrite", False))
-    loaded, size, times = sample_setup(a)
-    tic = time.perf_counter()
-    info = {
-        "format": "ndae-sample",
-        "run": str(Path(a.run).resolve()),
-        "kind": loaded.config.kind,
-        "iteration": loaded.iteration,
-        "size": size,
-        "seed": a.seed,
-        "times": [round(float(t), 6) for t in times],
-    }
+    out = OutputFolder.open(a.out, "sample", overwrite=a.overwrite)
+    loaded, size, times = sample_args(a)
     with out:
-        if loaded.config.kind == "svbrdf":
-            info.update(_sample_svbrdf(loaded, size, times, a, out))
-        else:
-            images, steps = sample_images(loaded, size, times, seed=a.seed)
-            write_sequence(images, out, "frames", "sample.mp4", a.fps)
-            write_gif(images, out.path("sample.gif"), fps=a.fps, upscale=video_upscale(size))
-            info.update(solver_steps=steps, frames=str(out.root / "frames"), video=str(out.root / "sample.mp4"))
-        info["seconds"] = round(time.perf_counter() - tic, 3)
-        write_json(out.path("sample.json"), info)
+        info, _ = sample_run(loaded, size, times, a.seed, out, a.fps)
     where = "centre/, maps/" if loaded.config.kind == "svbrdf" else "frames/"
     print(
         f"sampled {len(times)} frames at {size}x{size} in {info['seconds']:.1f} s ({info['solver_steps']} solver "
         f"steps) -> {out.root}/ ({where} and videos)"
     )
     return info
-
-
-def _sample_svbrdf(loaded, size, times, a, out) -> dict:
-    """Maps and centre-flash renders: DIR/centre/, DIR/maps/ (sheets D, S, Ru, Rv, N) and their MP4s."""
-    from ndae.export.maps import SHEET_ORDER, map_sheets
-    from ndae.ode.sample import normals, render_frames, sample_maps
-
-    maps, steps = sample_maps(loaded, size, times, seed=a.seed)
-    centre = render_frames(loaded, maps, (0.0, 0.0))
-    write_sequence(centre, out, "centre", "centre.mp4", a.fps)
-    sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
-    write_sequence(sheets, out, "maps", "maps.mp4", a.fps)
-    return {
-        "solver_steps": steps,
-        "brdf": loaded.config.brdf,
-        "light_intensity": intensity(loaded),
-        "centre": str(out.root / "centre"),
-        "maps": str(out.root / "maps"),
-        "map_sheet_order": list(SHEET_ORDER),
-    }
 
 
 def _demo_train(a, kind: str):
@@ -442,7 +430,7 @@ def _demo_train(a, kind: str):
         f"{exemplar.name}"
     )
     budget = DEMO_TRAIN_BUDGET_S[kind]
-    res = train(exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=budget)
+    res = train(exemplar, run, cfg, resume=(run / CONFIG).exists(), time_budget=budget, weights=a.weights)
     if res["iters_done"] < res["iters_total"]:
         print(
             f"ndae demo: stopped training at {res['iters_done']}/{res['iters_total']} iterations after "
@@ -479,14 +467,9 @@ def cmd_demo(a) -> dict:
 def _demo(a, files, tic: float) -> dict:
     import numpy as np
 
-    from ndae.export.media import side_by_side, video_upscale, write_gif, write_mp4, write_png_sequence
     from ndae.ode.checkpoint import write_json
-    from ndae.ode.exemplar import load_exemplar
-    from ndae.ode.sample import frame_times, load_run, sample_images
+    from ndae.ode.sample import frame_times, load_run
 
-    from .svbrdf import cmd_relight
-
-    out = files.root
     exemplar, run, cfg = _demo_train(a, a.kind)
     loaded = load_run(run)
     n = len(loaded.meta["exemplar_times"])
@@ -499,90 +482,10 @@ def _demo(a, files, tic: float) -> dict:
         "features": loaded.meta["feature_net"]["features"],
     }
     lines = [f"run folder (config, checkpoint, log, previews): {run}"]
-    if a.kind == "svbrdf":
-        size = cfg.size  # the exemplar's own size: the flash geometry (and so the highlight) is comparable
-        ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
-        info = cmd_sample(
-            argparse.Namespace(
-                run=str(run), out=str(out / "sample"), size=size, frames=n, seed=1, fps=20.0, overwrite=a.overwrite
-            )
-        )
-        cmd_relight(
-            argparse.Namespace(
-                run=str(run),
-                out=str(out / "relit"),
-                light=list(NOVEL_LIGHTS),
-                rotating=True,
-                renderer="jax",
-                size=size,
-                frames=n,
-                seed=1,
-                fps=20.0,
-                variant=None,
-                spp=16,
-                overwrite=a.overwrite,
-            )
-        )
-        from PIL import Image
-
-        read = lambda folder: np.stack(
-            [np.asarray(Image.open(folder / f"frame_{i:04d}.png"), np.float32) / 255 for i in range(n)]
-        )
-        centre = read(out / "sample" / "centre")
-        both = side_by_side(ex.frames[ex.index_at(times)], centre)
-        up = video_upscale(size)
-        mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
-        gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
-        rows = [ex.frames[ex.index_at(times)], centre] + [read(out / "relit" / l) for l in NOVEL_LIGHTS]
-        _save_png(_strip(rows, picks), files.path("strip.png"), 2)
-        _save_png(read(out / "sample" / "maps")[picks[-1]], files.path("maps_last_frame.png"), 2)
-        summary.update(
-            sample_size=size,
-            solver_steps=info["solver_steps"],
-            light_intensity=info["light_intensity"],
-            side_by_side_mp4=str(mp4),
-            side_by_side_gif=str(gif),
-            strip=str(out / "strip.png"),
-            relit=str(out / "relit"),
-            maps=str(out / "sample" / "maps"),
-        )
-        lines += [
-            f"centre-flash renders and map sheets (D, S, Ru, Rv, N): {out / 'sample'}",
-            f"novel flashes (top, left, bottom-right) and a rotating light: {out / 'relit'}",
-            f"exemplar | centre render video: {mp4}  (and {gif.name})",
-            f"rows: exemplar, centre render, top, left, bottom-right at six times: {out / 'strip.png'}",
-            f"maps of the last frame: {out / 'maps_last_frame.png'}",
-        ]
-    else:
-        size = 2 * cfg.size
-        images, steps = sample_images(loaded, size, times, seed=1)
-        sample_dir = out / "sample"
-        write_png_sequence(images, files.sequence("sample/frames", len(images)))
-        # the exemplar at the training size, shown twice as large: the same texture scale as the synthesis, which
-        # covers four times the area (the exemplar resized to 64^2 would show its features at twice the scale)
-        ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end)
-        ex_frames = np.repeat(np.repeat(ex.frames[ex.index_at(times)], 2, axis=1), 2, axis=2)
-        both = side_by_side(ex_frames, images)
-        up = video_upscale(size)
-        mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
-        gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
-        _save_png(np.tile(images[-1], (2, 2, 1)), files.path("tiled_last_frame.png"), up)
-        _save_png(_strip([ex_frames, images], picks), files.path("strip.png"), 2)
-        summary.update(
-            sample_size=size,
-            solver_steps=steps,
-            sample_frames=str(sample_dir / "frames"),
-            side_by_side_mp4=str(mp4),
-            side_by_side_gif=str(gif),
-            tiled=str(out / "tiled_last_frame.png"),
-            strip=str(out / "strip.png"),
-        )
-        lines += [
-            f"synthesised frames ({size}x{size}, twice the training size): {sample_dir / 'frames'}",
-            f"exemplar | synthesis video: {mp4}  (and {gif.name})",
-            f"2x2 tiling of the last frame (seamless): {out / 'tiled_last_frame.png'}",
-            f"exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}",
-        ]
+    outputs = _demo_svbrdf if a.kind == "svbrdf" else _demo_rgb
+    more, more_lines = outputs(loaded, exemplar, cfg, times, picks, files)
+    summary.update(more)
+    lines += more_lines
     wall = time.perf_counter() - tic
     summary["wall_seconds"] = round(wall, 1)
     write_json(files.path("demo.json"), summary)
@@ -592,8 +495,97 @@ def _demo(a, files, tic: float) -> dict:
     return summary
 
 
+def _demo_svbrdf(loaded, exemplar, cfg, times, picks, files) -> tuple[dict, list[str]]:
+    """The svBRDF demo's outputs: sample/ and relit/ as `ndae sample` and `ndae relight` write them, the exemplar |
+    centre-render video and the strip of exemplar, centre and novel flashes."""
+    import numpy as np
+
+    from ndae.export.media import side_by_side, video_upscale, write_gif, write_mp4
+    from ndae.ode.exemplar import load_exemplar
+    from ndae.renderer.geometry import LIGHTS, rotating_lights
+
+    out, n = files.root, len(times)
+    size = cfg.size  # the exemplar's own size: the flash geometry (and so the highlight) is comparable
+    ex = load_exemplar(exemplar, size, n, cfg.t_start, cfg.t_end)
+    info, sampled = sample_run(loaded, size, times, 1, files.within("sample"), DEMO_FPS)
+    named = [(l, np.broadcast_to(np.asarray(LIGHTS[l], np.float32), (n, 2))) for l in NOVEL_LIGHTS]
+    named.append(("rotating", np.asarray(rotating_lights(n))))
+    relit = write_relit(loaded, sampled["maps"], named, files.within("relit"), DEMO_FPS)
+    centre = sampled["centre"]
+    both = side_by_side(ex.frames[ex.index_at(times)], centre)
+    up = video_upscale(size)
+    mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
+    gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
+    rows = [ex.frames[ex.index_at(times)], centre] + [relit[l] for l in NOVEL_LIGHTS]
+    _save_png(_strip(rows, picks), files.path("strip.png"), 2)
+    _save_png(sampled["sheets"][picks[-1]], files.path("maps_last_frame.png"), 2)
+    summary = dict(
+        sample_size=size,
+        solver_steps=info["solver_steps"],
+        light_intensity=info["light_intensity"],
+        side_by_side_mp4=str(mp4),
+        side_by_side_gif=str(gif),
+        strip=str(out / "strip.png"),
+        relit=str(out / "relit"),
+        maps=str(out / "sample" / "maps"),
+    )
+    lines = [
+        f"centre-flash renders and map sheets (D, S, Ru, Rv, N): {out / 'sample'}",
+        f"novel flashes (top, left, bottom-right) and a rotating light: {out / 'relit'}",
+        f"exemplar | centre render video: {mp4}  (and {gif.name})",
+        f"rows: exemplar, centre render, top, left, bottom-right at six times: {out / 'strip.png'}",
+        f"maps of the last frame: {out / 'maps_last_frame.png'}",
+    ]
+    return summary, lines
+
+
+def _demo_rgb(loaded, exemplar, cfg, times, picks, files) -> tuple[dict, list[str]]:
+    """The RGB demo's outputs: frames at twice the training size, the exemplar | synthesis video, a 2x2 tiling and
+    the strip."""
+    import numpy as np
+
+    from ndae.export.media import side_by_side, video_upscale, write_gif, write_mp4, write_png_sequence
+    from ndae.ode.exemplar import load_exemplar
+    from ndae.ode.sample import sample_images
+
+    out, n = files.root, len(times)
+    size = 2 * cfg.size
+    images, steps = sample_images(loaded, size, times, seed=1)
+    sample_dir = out / "sample"
+    write_png_sequence(images, files.sequence("sample/frames", len(images)))
+    # the exemplar at the training size, shown twice as large: the same texture scale as the synthesis, which
+    # covers four times the area (the exemplar resized to 64^2 would show its features at twice the scale)
+    ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end)
+    ex_frames = np.repeat(np.repeat(ex.frames[ex.index_at(times)], 2, axis=1), 2, axis=2)
+    both = side_by_side(ex_frames, images)
+    up = video_upscale(size)
+    mp4 = write_mp4(both, files.path("side_by_side.mp4"), upscale=up)
+    gif = write_gif(both, files.path("side_by_side.gif"), upscale=up)
+    _save_png(np.tile(images[-1], (2, 2, 1)), files.path("tiled_last_frame.png"), up)
+    _save_png(_strip([ex_frames, images], picks), files.path("strip.png"), 2)
+    summary = dict(
+        sample_size=size,
+        solver_steps=steps,
+        sample_frames=str(sample_dir / "frames"),
+        side_by_side_mp4=str(mp4),
+        side_by_side_gif=str(gif),
+        tiled=str(out / "tiled_last_frame.png"),
+        strip=str(out / "strip.png"),
+    )
+    lines = [
+        f"synthesised frames ({size}x{size}, twice the training size): {sample_dir / 'frames'}",
+        f"exemplar | synthesis video: {mp4}  (and {gif.name})",
+        f"2x2 tiling of the last frame (seamless): {out / 'tiled_last_frame.png'}",
+        f"exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}",
+    ]
+    return summary, lines
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from ndae.ode.features import WeightsSource
+
+    args.weights = WeightsSource.from_environ(os.environ)  # the environment is read here, at the edge, only
     from ndae.export.exr import ExportError
     from ndae.ode.checkpoint import RunError
     from ndae.ode.exemplar import ExemplarError

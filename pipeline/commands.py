@@ -3,20 +3,25 @@
 from __future__ import annotations
 
 
-def sample_setup(a):
+def sample_setup(run, size: int | None = None, frames: int | None = None, warmup: bool = False):
     """The run, size and frame times of sample / relight / export (the same defaults, so they produce the same maps
-    for the same seed): the exemplar's size and frame count unless --size / --frames say otherwise."""
+    for the same seed): the exemplar's size and frame count unless ``size`` / ``frames`` say otherwise."""
     from ndae.ode.memory import check_fits, sample_bytes
     from ndae.ode.sample import frame_times, load_run
 
-    loaded = load_run(a.run)
+    loaded = load_run(run)
     cfg = loaded.config
-    size = a.size or cfg.size
-    n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
+    size = size or cfg.size
+    n = frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
     check_fits(
         sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n), cfg.unet.multiple
     )
-    return loaded, size, frame_times(cfg, n, warmup=getattr(a, "warmup", False))
+    return loaded, size, frame_times(cfg, n, warmup=warmup)
+
+
+def sample_args(a):
+    """:func:`sample_setup` from a command's --size / --frames / --warmup."""
+    return sample_setup(a.run, a.size, a.frames, getattr(a, "warmup", False))
 
 
 def write_sequence(images, out, sub: str, video: str | None, fps: float) -> None:
@@ -31,3 +36,73 @@ def write_sequence(images, out, sub: str, video: str | None, fps: float) -> None
 
 def intensity(loaded) -> float:
     return round(float(loaded.variant.intensity(loaded.model)), 6)
+
+
+def sample_run(loaded, size: int, times, seed: int, out, fps: float) -> tuple[dict, dict]:
+    """``ndae sample``'s layout in the output folder ``out`` (RGB: frames/, sample.mp4, sample.gif; svBRDF: centre/,
+    maps/ and their MP4s) and sample.json; returns (that info, the written sequences by name, plus ``maps``)."""
+    import time
+    from pathlib import Path
+
+    from ndae.export.media import video_upscale, write_gif
+    from ndae.ode.checkpoint import write_json
+    from ndae.ode.sample import sample_images
+
+    tic = time.perf_counter()
+    info = {
+        "format": "ndae-sample",
+        "run": str(Path(loaded.path).resolve()),
+        "kind": loaded.config.kind,
+        "iteration": loaded.iteration,
+        "size": size,
+        "seed": seed,
+        "times": [round(float(t), 6) for t in times],
+    }
+    if loaded.config.kind == "svbrdf":
+        from ndae.ode.sample import sample_maps
+
+        maps, steps = sample_maps(loaded, size, times, seed=seed)
+        sequences = write_svbrdf_sample(loaded, maps, out, fps)
+        info.update(solver_steps=steps, **sequences.pop("info"))
+        sequences["maps"] = maps
+    else:
+        images, steps = sample_images(loaded, size, times, seed=seed)
+        write_sequence(images, out, "frames", "sample.mp4", fps)
+        write_gif(images, out.path("sample.gif"), fps=fps, upscale=video_upscale(size))
+        info.update(solver_steps=steps, frames=str(out.root / "frames"), video=str(out.root / "sample.mp4"))
+        sequences = {"frames": images}
+    info["seconds"] = round(time.perf_counter() - tic, 3)
+    write_json(out.path("sample.json"), info)
+    return info, sequences
+
+
+def write_svbrdf_sample(loaded, maps, out, fps: float) -> dict:
+    """Centre-flash renders and map sheets (D, S, Ru, Rv, N) of per-frame maps: centre/, maps/ and their MP4s;
+    returns {"centre": renders, "sheets": sheets, "info": what sample.json records}."""
+    from ndae.export.maps import SHEET_ORDER, map_sheets
+    from ndae.ode.sample import normals, render_frames
+
+    centre = render_frames(loaded, maps, (0.0, 0.0))
+    write_sequence(centre, out, "centre", "centre.mp4", fps)
+    sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
+    write_sequence(sheets, out, "maps", "maps.mp4", fps)
+    info = {
+        "brdf": loaded.config.brdf,
+        "light_intensity": intensity(loaded),
+        "centre": str(out.root / "centre"),
+        "maps": str(out.root / "maps"),
+        "map_sheet_order": list(SHEET_ORDER),
+    }
+    return {"centre": centre, "sheets": sheets, "info": info}
+
+
+def write_relit(loaded, maps, named, out, fps: float) -> dict:
+    """Renders of per-frame maps under each named light path ((name, (N, 2) positions)): one folder and MP4 per
+    light in the output folder ``out``; returns the renders by name."""
+    from ndae.ode.sample import render_frames
+
+    relit = {}
+    for name, path in named:
+        relit[name] = render_frames(loaded, maps, path)
+        write_sequence(relit[name], out, name, f"{name}.mp4", fps)
+    return relit

@@ -38,7 +38,14 @@ def cmd_baseline(a) -> dict:
 
     with OutputFolder.open(a.out, "baseline", overwrite=a.overwrite) as out:
         info = framewise(
-            a.exemplar, out, size=a.size, frames=a.frames, iters=a.iters, features=a.features or "auto", seed=a.seed
+            a.exemplar,
+            out,
+            size=a.size,
+            frames=a.frames,
+            iters=a.iters,
+            features=a.features or "auto",
+            seed=a.seed,
+            weights=a.weights,
         )
     print(
         f"frame-wise baseline: {info['frames']} frames at {info['size']}x{info['size']}, {info['iters_per_frame']} "
@@ -64,8 +71,6 @@ def variant_label(meta: dict) -> str:
 def _method_frames(run: Path):
     """(kind, label, frames (N, S, S, 3), times in [0, 1], a function light -> frames for svBRDF runs, size, the
     run's config)."""
-    import argparse
-
     from ndae.ode.checkpoint import read_config
 
     meta = read_config(run)
@@ -77,7 +82,7 @@ def _method_frames(run: Path):
         return "framewise", "frame-wise (Gatys-style)", frames, times, None, info["size"], info
     from ndae.ode.sample import render_frames, sample_images, sample_maps
 
-    loaded, size, times = sample_setup(argparse.Namespace(run=str(run), size=None, frames=None))
+    loaded, size, times = sample_setup(run)
     cfg = loaded.config
     unit = (times - cfg.t_start) / (cfg.t_end - cfg.t_start)
     if cfg.kind == "svbrdf":
@@ -104,24 +109,40 @@ def frame_split(meta: dict, ex, unit: np.ndarray) -> dict[str, np.ndarray] | Non
 
 
 def cmd_evaluate(a) -> dict:
-    """Realism (Gram, SWD to the exemplar frame at the same time) and non-straightness for each run, the
-    exemplar's own non-straightness, and for svBRDF runs realism under novel flashes against ground truth."""
-    from functools import cache
-
+    """``ndae evaluate``: :func:`evaluate_runs`, written to --out and printed as a table."""
     from ndae.export.outdir import check_output_file
-    from ndae.metrics import non_straightness, realism
-    from ndae.metrics.figures import DESCRIPTIONS, figures
     from ndae.ode.checkpoint import write_json
-    from ndae.ode.exemplar import MAX_FRAMES, load_exemplar
-    from ndae.ode.features import load_features
-    from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
     out = check_output_file(a.out, "ndae-metrics", overwrite=a.overwrite)
-    if a.relit_gt:  # bad input fails before any sampling
+    result = evaluate_runs(
+        a.runs, a.exemplar, relit_gt=a.relit_gt, features=a.features or "auto", seed=a.seed, weights=a.weights
+    )
+    if a.table == "ablation":
+        result["ablation_markdown"] = ablation_table(result)
+        print(result["ablation_markdown"])
+    else:
+        _print_table(result)
+    write_json(out, result)
+    return result
+
+
+def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed: int = 0, weights=None) -> dict:
+    """Realism (Gram, SWD to the exemplar frame at the same time), non-straightness and the quality figures of each
+    run (and of key-frame runs per frame split), the exemplar's own non-straightness, and for svBRDF runs realism
+    under novel flashes against the ground truth in ``relit_gt``; the metrics JSON as a dict."""
+    from functools import cache
+
+    from ndae.metrics import non_straightness, realism
+    from ndae.metrics.figures import DESCRIPTIONS, figures
+    from ndae.ode.exemplar import MAX_FRAMES, load_exemplar
+    from ndae.ode.features import WeightsSource, load_features
+    from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
+
+    if relit_gt:  # bad input fails before any sampling
         for light in NOVEL_LIGHTS:
-            if not (Path(a.relit_gt) / light).is_dir():
+            if not (Path(relit_gt) / light).is_dir():
                 raise ValueError(
-                    f"{Path(a.relit_gt) / light}: missing ground-truth relit frames "
+                    f"{Path(relit_gt) / light}: missing ground-truth relit frames "
                     f"(expected {', '.join(l + '/' for l in NOVEL_LIGHTS)})"
                 )
 
@@ -129,14 +150,14 @@ def cmd_evaluate(a) -> dict:
     def frames_of(folder: str, size: int):  # each exemplar / ground-truth folder is read once per size
         return load_exemplar(folder, size, MAX_FRAMES, 0.0, 1.0)
 
-    features = load_features(a.features or "auto", seed=a.seed)
+    features = load_features(features, seed=seed, weights=weights or WeightsSource())
     rows, sizes = [], set()
-    for run in a.runs:
+    for run in runs:
         tic = time.perf_counter()
         kind, label, frames, unit, relight, size, meta = _method_frames(Path(run))
-        ex = frames_of(a.exemplar, size)
+        ex = frames_of(exemplar, size)
         targets = ex.frames[ex.index_at(unit)]
-        r = realism(features, frames, targets, seed=a.seed)
+        r = realism(features, frames, targets, seed=seed)
         row = {
             "method": label,
             "variant": variant_label(meta),
@@ -147,20 +168,20 @@ def cmd_evaluate(a) -> dict:
             "gram": r["gram"],
             "swd": r["swd"],
             "non_straightness": non_straightness(features, frames),
-            **figures(frames, ex.frames, seed=a.seed).to_dict(),
+            **figures(frames, ex.frames, seed=seed).to_dict(),
         }
         split = frame_split(meta, ex, unit)
         if split is not None:
             row["frames_split"] = {
-                name: {"frames": int(mask.sum()), **realism(features, frames[mask], targets[mask], seed=a.seed)}
+                name: {"frames": int(mask.sum()), **realism(features, frames[mask], targets[mask], seed=seed)}
                 for name, mask in split.items()
                 if mask.any()
             }
-        if kind == "svbrdf" and a.relit_gt:
+        if kind == "svbrdf" and relit_gt:
             novel = {}
             for light in NOVEL_LIGHTS:
-                gt = frames_of(str(Path(a.relit_gt) / light), size)
-                novel[light] = realism(features, relight(LIGHTS[light]), gt.frames[gt.index_at(unit)], seed=a.seed)
+                gt = frames_of(str(Path(relit_gt) / light), size)
+                novel[light] = realism(features, relight(LIGHTS[light]), gt.frames[gt.index_at(unit)], seed=seed)
             row["gram_novel"] = float(np.mean([v["gram"] for v in novel.values()]))
             row["swd_novel"] = float(np.mean([v["swd"] for v in novel.values()]))
             row["novel_per_light"] = {k: {"gram": v["gram"], "swd": v["swd"]} for k, v in novel.items()}
@@ -168,7 +189,7 @@ def cmd_evaluate(a) -> dict:
         rows.append(row)
         sizes.add(size)
     size = sorted(sizes)[0]
-    ex = frames_of(a.exemplar, size)
+    ex = frames_of(exemplar, size)
     rows.append(
         {
             "method": "exemplar",
@@ -180,9 +201,9 @@ def cmd_evaluate(a) -> dict:
     )
     result = {
         "format": "ndae-metrics",
-        "exemplar": str(Path(a.exemplar).resolve()),
+        "exemplar": str(Path(exemplar).resolve()),
         "feature_net": features.info,
-        "seed": a.seed,
+        "seed": seed,
         "metrics": {
             "gram": "mean Gram-matrix distance to the exemplar frame at the same time",
             "swd": "mean sliced Wasserstein distance, same pairing",
@@ -191,12 +212,6 @@ def cmd_evaluate(a) -> dict:
         },
         "rows": rows,
     }
-    if getattr(a, "table", "runs") == "ablation":
-        result["ablation_markdown"] = ablation_table(result)
-        print(result["ablation_markdown"])
-    else:
-        _print_table(result)
-    write_json(out, result)
     return result
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands import intensity, sample_setup, write_sequence
+from .commands import intensity, sample_args, sample_setup, write_relit, write_sequence
 
 
 def export_maps(
@@ -98,7 +98,7 @@ def cmd_export(a) -> dict:
     from ndae.ode.sample import require_svbrdf
 
     out = OutputFolder.open(a.out, "export", overwrite=a.overwrite)
-    loaded, size, times = sample_setup(a)
+    loaded, size, times = sample_args(a)
     require_svbrdf(loaded, "export")
     tic = time.perf_counter()
     with out:
@@ -115,12 +115,12 @@ def cmd_relight(a) -> dict:
     in-house renderer or by Mitsuba from the exported EXR maps; the same folder layout either way."""
     from ndae.export.outdir import OutputFolder
     from ndae.ode.checkpoint import write_json
-    from ndae.ode.sample import render_frames, require_svbrdf, sample_maps
+    from ndae.ode.sample import require_svbrdf, sample_maps
     from ndae.renderer.geometry import parse_light, rotating_lights
 
     lights = [parse_light(spec) for spec in a.light]  # bad specs fail before any work
     out = OutputFolder.open(a.out, "relight", overwrite=getattr(a, "overwrite", False))
-    loaded, size, times = sample_setup(a)
+    loaded, size, times = sample_args(a)
     require_svbrdf(loaded, "relight")
     tic = time.perf_counter()
     named = [(name, np.broadcast_to(np.asarray(xy, np.float32), (len(times), 2))) for name, xy in lights]
@@ -138,8 +138,7 @@ def cmd_relight(a) -> dict:
     with out:
         if a.renderer == "jax":
             maps, steps = sample_maps(loaded, size, times, seed=a.seed)
-            for name, path in named:
-                write_sequence(render_frames(loaded, maps, path), out, name, f"{name}.mp4", a.fps)
+            write_relit(loaded, maps, named, out, a.fps)
         else:
             from ndae.scenes.variants import pick_variant
 
@@ -237,10 +236,9 @@ def _frames_of(source: Path, a) -> tuple[Path, dict]:
         raise ExportError(f"{source}: neither an ndae export folder (no {MANIFEST}) nor a run folder (no config.json)")
     from ndae.export.outdir import OutputFolder
 
-    a.run = str(source)
     folder = Path(a.out).with_suffix("")
     out = OutputFolder.open(folder.parent / f"{folder.name}_maps", "export", overwrite=a.overwrite)
-    loaded, size, times = sample_setup(a)
+    loaded, size, times = sample_setup(source, a.size, a.frames)
     require_svbrdf(loaded, "render")
     with out:
         manifest, _ = export_maps(loaded, size, times, a.seed, out)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands import intensity, write_sequence
+from .commands import write_relit, write_sequence, write_svbrdf_sample
 
 
 def target_picture(path: str | Path, size: int | None, multiple: int) -> np.ndarray:
@@ -99,25 +99,13 @@ def _write_svbrdf(loaded, zs, times, a, out) -> dict:
     import jax
 
     from ndae import renderer
-    from ndae.export.maps import SHEET_ORDER, map_sheets
-    from ndae.ode.sample import normals, render_frames
     from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
     from .svbrdf import write_maps
 
     maps = renderer.SvbrdfMaps(*(np.asarray(x) for x in jax.vmap(loaded.variant.maps)(zs)))
-    write_sequence(render_frames(loaded, maps, (0.0, 0.0)), out, "centre", "centre.mp4", a.fps)
-    sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
-    write_sequence(sheets, out, "maps", "maps.mp4", a.fps)
-    for light in NOVEL_LIGHTS:
-        write_sequence(render_frames(loaded, maps, LIGHTS[light]), out, f"relit/{light}", None, a.fps)
+    written = write_svbrdf_sample(loaded, maps, out, a.fps)
+    named = [(light, np.broadcast_to(np.asarray(LIGHTS[light], np.float32), (len(times), 2))) for light in NOVEL_LIGHTS]
+    write_relit(loaded, maps, named, out.within("relit"), a.fps)
     write_maps(loaded, maps, times, a.seed, out, "export", png=8, progress=False)
-    return {
-        "brdf": loaded.config.brdf,
-        "light_intensity": intensity(loaded),
-        "centre": str(out.root / "centre"),
-        "maps": str(out.root / "maps"),
-        "map_sheet_order": list(SHEET_ORDER),
-        "relit": str(out.root / "relit"),
-        "export": str(out.root / "export"),
-    }
+    return {**written["info"], "relit": str(out.root / "relit"), "export": str(out.root / "export")}

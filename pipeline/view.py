@@ -46,9 +46,8 @@ def cmd_view(a) -> dict:
 
         from .svbrdf import export_maps
 
-        a.run = str(source)
         out = OutputFolder.open(root, "view", overwrite=a.overwrite)
-        loaded, size, times = sample_setup(a)
+        loaded, size, times = sample_setup(source, a.size, a.frames)
         title = f"{source.name} (iteration {loaded.iteration}, seed {a.seed})"
         with out:
             if loaded.config.kind == "svbrdf":

@@ -75,18 +75,17 @@ def _named_by_hash(tmp_path, sd, wrong=False):
     return dest
 
 
-def test_vgg19_loader_verifies_hash_caches_and_runs(tmp_path, monkeypatch):
-    monkeypatch.setenv("NDAE_CACHE", str(tmp_path / "cache"))
+def test_vgg19_loader_verifies_hash_caches_and_runs(tmp_path):
     sd = _vgg_sd()
     path = _named_by_hash(tmp_path, sd)
-    net = F.load_vgg19(path)
+    net = F.load_vgg19(path, tmp_path / "cache")
     assert net.info["features"] == "vgg19-imagenet" and net.info["pretrained"]
     cached = tmp_path / "cache" / (path.stem + ".features.npz")
     assert cached.is_file()
     feats = net(jnp.full((32, 32, 3), 0.5))
     assert [f.shape for f in feats] == [(32, 32, 3), (32, 32, 64), (16, 16, 128), (8, 8, 256), (4, 4, 512), (2, 2, 512)]
     # the cache gives the same network
-    again = F.load_vgg19(path)
+    again = F.load_vgg19(path, tmp_path / "cache")
     for (w1, b1), (w2, b2) in zip(net.weights, again.weights):
         np.testing.assert_array_equal(w1, w2)
         np.testing.assert_array_equal(b1, b2)
@@ -94,23 +93,33 @@ def test_vgg19_loader_verifies_hash_caches_and_runs(tmp_path, monkeypatch):
     np.testing.assert_array_equal(net.weights[0][0][:, :, 1, 5], sd["features.0.weight"][5, 1])
 
 
-def test_vgg19_hash_mismatch_is_refused(tmp_path, monkeypatch):
-    monkeypatch.setenv("NDAE_CACHE", str(tmp_path / "cache"))
+def test_vgg19_hash_mismatch_is_refused(tmp_path):
     path = _named_by_hash(tmp_path, {"features.0.weight": np.zeros((1, 1, 1, 1), np.float32)}, wrong=True)
     with pytest.raises(F.WeightsError, match="does not start with 00000000"):
-        F.load_vgg19(path)
+        F.load_vgg19(path, tmp_path / "cache")
 
 
 def test_auto_falls_back_loudly_and_records_it(tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("NDAE_CACHE", str(tmp_path / "empty"))
-    monkeypatch.setenv("NDAE_OFFLINE", "1")
-    monkeypatch.setattr(F, "find_vgg19_file", lambda: None)
-    net = F.load_features("auto")
+    monkeypatch.setattr(F, "find_vgg19_file", lambda source: None)
+    offline = F.WeightsSource(cache=tmp_path / "empty", offline=True)
+    net = F.load_features("auto", weights=offline)
     assert net.info["features"] == F.FALLBACK_NAME and not net.info["pretrained"]
     err = capsys.readouterr().err
     assert err.count("WARNING: pretrained VGG-19") == 1 and "random multi-scale" in err  # once, on stderr
+    assert str(tmp_path / "empty") in err  # where to put the file
     with pytest.raises(F.WeightsError):
-        F.load_features("vgg19")
+        F.load_features("vgg19", weights=offline)
+
+
+def test_weights_source_reads_the_environment_it_is_given(tmp_path):
+    assert F.WeightsSource.from_environ({}) == F.WeightsSource()
+    source = F.WeightsSource.from_environ(
+        {"NDAE_CACHE": str(tmp_path), "NDAE_VGG19": str(tmp_path / "w.pth"), "NDAE_OFFLINE": "True"}
+    )
+    assert source == F.WeightsSource(cache=tmp_path, file=tmp_path / "w.pth", offline=True)
+    assert not F.WeightsSource.from_environ({"NDAE_OFFLINE": "0"}).offline
+    (tmp_path / "w.pth").write_bytes(b"x")
+    assert F.find_vgg19_file(source) == tmp_path / "w.pth"  # the named file first
 
 
 def test_fallback_is_seeded():
@@ -215,10 +224,12 @@ def test_exemplar_pca_sees_per_pixel_noise_better_than_random_filters():
 
 
 def test_load_features_fallback_choice(monkeypatch, capsys):
-    monkeypatch.setenv("NDAE_OFFLINE", "1")
-    monkeypatch.setattr(F, "find_vgg19_file", lambda: None)
+    monkeypatch.setattr(F, "find_vgg19_file", lambda source: None)
     frames = _steel(16)
-    assert F.load_features("auto", fallback="pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
+    offline = F.WeightsSource(offline=True)
+    assert F.load_features("auto", fallback="pca", exemplar=frames, weights=offline).info["features"] == (
+        "exemplar-pca-v1"
+    )
     assert "exemplar-PCA" in capsys.readouterr().err
     assert F.load_features("pca", exemplar=frames).info["features"] == "exemplar-pca-v1"
     with pytest.raises(ValueError, match="built from the exemplar"):
