@@ -32,6 +32,7 @@ TIME_ORDER_MARGIN = 0.15  # frames this close to u = 0.5 are their own mirror an
 _LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 Frames = Float[np.ndarray, "n h w 3"]
+ExemplarFrames = Float[np.ndarray, "m eh ew 3"]  # any count and size: paired and resized to the frames'
 Image = Float[np.ndarray, "h w 3"]
 
 
@@ -81,7 +82,7 @@ def patch_score(frame: Image, exemplar: Image, seed: int = 0) -> float:
     return (d - d0) / max(d1 - d0, MIN_SPAN)
 
 
-def paired_exemplar(exemplar: Frames, n: int) -> Frames:
+def paired_exemplar(exemplar: ExemplarFrames, n: int) -> Frames:
     """The exemplar frame at the same normalised time u = i / (n - 1) for each of n synthesised frames."""
     u = np.linspace(0.0, 1.0, n)
     return exemplar[np.clip(np.round(u * (len(exemplar) - 1)).astype(int), 0, len(exemplar) - 1)]
@@ -105,7 +106,7 @@ class Figures:
         return {**dataclasses.asdict(self), "first_frame_passes": self.first_frame_passes}
 
 
-def time_order(frames: Frames, exemplar: Frames) -> float:
+def time_order(frames: Frames, exemplar: ExemplarFrames) -> float:
     """Fraction of frames (away from the middle) whose colour statistics are closer (L1) to the same-time exemplar
     frame than to the mirrored-time one."""
     n = len(frames)
@@ -127,7 +128,7 @@ def looks_like(frame: Image, exemplar: Image, seed: int = 0) -> tuple[float, flo
     return patch_score(frame, exemplar, seed), gradient_energy(frame) / max(ge, 1e-8)
 
 
-def _looks_like_picks(frames: Frames, exemplar: Frames, seed: int) -> dict[int, tuple[float, float]]:
+def _looks_like_picks(frames: Frames, exemplar: ExemplarFrames, seed: int) -> dict[int, tuple[float, float]]:
     """:func:`looks_like` of up to 25 evenly spaced frames (frame 0 always among them), by frame index."""
     paired = paired_exemplar(exemplar, len(frames))
     picks = np.unique(np.linspace(0, len(frames) - 1, min(STRUCTURE_FRAMES, len(frames))).round().astype(int))
@@ -139,18 +140,18 @@ def _structure_fraction(scores: dict[int, tuple[float, float]]) -> float:
     return float(np.mean([p <= PATCH_PASS and lo <= g <= hi for p, g in scores.values()]))
 
 
-def structure(frames: Frames, exemplar: Frames, seed: int = 0) -> float:
+def structure(frames: Frames, exemplar: ExemplarFrames, seed: int = 0) -> float:
     """Fraction of up to 25 evenly spaced frames with patch score <= 0.5 and gradient ratio in [1/2, 2]."""
     return _structure_fraction(_looks_like_picks(frames, exemplar, seed))
 
 
-def change(frames: Frames, exemplar: Frames) -> float:
+def change(frames: Frames, exemplar: ExemplarFrames) -> float:
     """L1 distance of the last and first frames' statistics, over the same for the exemplar (1 = as much change)."""
     ex = np.abs(colour_stats(exemplar[-1]) - colour_stats(exemplar[0])).sum()
     return float(np.abs(colour_stats(frames[-1]) - colour_stats(frames[0])).sum() / max(ex, 1e-8))
 
 
-def colour_path(frames: Frames, exemplar: Frames) -> float:
+def colour_path(frames: Frames, exemplar: ExemplarFrames) -> float:
     """Mean distance of mean colours to the same-time exemplar frame's, over that of exemplar frame 0 repeated."""
     paired = paired_exemplar(exemplar, len(frames))
     target = paired.mean(axis=(1, 2))
@@ -159,7 +160,7 @@ def colour_path(frames: Frames, exemplar: Frames) -> float:
     return float(ours / max(static, 1e-8))
 
 
-def figures(frames: Frames, exemplar: Frames, seed: int = 0) -> Figures:
+def figures(frames: Frames, exemplar: ExemplarFrames, seed: int = 0) -> Figures:
     """All five figures of a synthesised sequence against the exemplar frames (both in [0, 1], the same size)."""
     frames, exemplar = np.asarray(frames, np.float64), np.asarray(exemplar, np.float64)
     if frames.shape[1:] != exemplar.shape[1:]:

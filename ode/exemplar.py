@@ -37,7 +37,7 @@ class Exemplar:
     def size(self) -> int:
         return int(self.frames.shape[1])
 
-    def index_at(self, t: float | np.ndarray) -> np.ndarray:
+    def index_at(self, t: float | np.ndarray) -> np.ndarray | np.integer:
         """The frame that supervises time t: the last frame whose time is <= t (clamped).
 
         For evenly spaced frames this is clamp(floor(t / dt), 0, N - 1)."""

@@ -131,7 +131,7 @@ def downsample2(x: Float[Array, "h w c"]) -> Float[Array, "h/2 w/2 c"]:
     return x.reshape(h // 2, 2, w // 2, 2, c).mean(axis=(1, 3))
 
 
-def upsample2(x: Float[Array, "h w c"]) -> Float[Array, "2h 2w c"]:
+def upsample2(x: Float[Array, "h w c"]) -> Float[Array, "2*h 2*w c"]:
     """Bilinear x2 (half-pixel centres, weights 3/4 and 1/4) with periodic boundaries, so tiling is kept."""
 
     def up_axis(a, axis):

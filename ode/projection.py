@@ -13,6 +13,7 @@ from typing import ClassVar
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from ndae import renderer
@@ -65,7 +66,7 @@ class Variant(eqx.Module):
     def with_picture(self, z: Float[Array, "... c"], picture: Float[Array, "... 3"]) -> Float[Array, "... c"]:
         return jnp.concatenate([picture * 2.0 - 1.0, z[..., 3:]], axis=-1)
 
-    def picture_of(self, image: Float[Array, "h w 3"]) -> Float[Array, "h w 3"]:
+    def picture_of(self, image: Float[ArrayLike, "h w 3"]) -> Float[ArrayLike, "h w 3"]:
         """A displayed picture (sRGB-like, [0, 1]) in the space the picture channels hold."""
         return image
 
@@ -209,7 +210,7 @@ class SVBRDFVariant(Variant):
             return self._local_loss(model, z, target, key) + self._penalty(z)
         raise ValueError(f"svBRDF variant has no '{phase}' loss (init, local)")
 
-    def picture_of(self, image: Float[Array, "h w 3"]) -> Float[Array, "h w 3"]:
+    def picture_of(self, image: Float[ArrayLike, "h w 3"]) -> Float[Array, "h w 3"]:
         """The albedo that displays as ``image``: the renderer's tone map (gamma 2.2) inverted."""
         return jnp.power(jnp.clip(image, 0.0, 1.0), 2.2)
 

@@ -287,7 +287,7 @@ def train(
             for i in range(start, end):
                 phase_idx = int(np.searchsorted(bounds, i, side="right") - 1)
                 phase = cfg.phases[phase_idx]
-                local = i - bounds[phase_idx]
+                local = i - int(bounds[phase_idx])
                 if local == 0 and phase.fresh_optimizer:
                     opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
                 if local == 0 and (phase.lr is not None or phase.fresh_optimizer):

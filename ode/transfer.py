@@ -15,6 +15,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 from jaxtyping import Array, Float
 
 from .sample import LoadedRun, sample_latents
@@ -50,7 +51,7 @@ class Encoding:
 
 
 def transfer_latents(
-    loaded: LoadedRun, picture: Float[Array, "s s 3"], times: np.ndarray, seed: int = 0
+    loaded: LoadedRun, picture: Float[ArrayLike, "s s 3"], times: np.ndarray, seed: int = 0
 ) -> tuple[Float[Array, "n s s c"], Encoding, int]:
     """States at ``times`` (all >= t_S) of the run's process started from ``picture`` (in the variant's picture
     space, e.g. ``variant.picture_of(image)``), decoded back to the picture's colours; the encoding; solver steps."""

@@ -172,11 +172,11 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
         }
         split = frame_split(meta, ex, unit)
         if split is not None:
-            row["frames_split"] = {
-                name: {"frames": int(mask.sum()), **realism(features, frames[mask], targets[mask], seed=seed)}
-                for name, mask in split.items()
-                if mask.any()
-            }
+            row["frames_split"] = {}
+            for name, mask in split.items():
+                if mask.any():
+                    r = realism(features, frames[mask], targets[mask], seed=seed)
+                    row["frames_split"][name] = {"frames": int(mask.sum()), "gram": r["gram"], "swd": r["swd"]}
         if kind == "svbrdf" and relit_gt:
             novel = {}
             for light in NOVEL_LIGHTS:

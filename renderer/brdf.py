@@ -6,18 +6,19 @@ frame (z = normal). The Mitsuba plugin (scenes/) evaluates exactly these functio
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 from jaxtyping import Array, Float
 
 ALPHA_MIN = 1e-3  # roughness is clamped to [ALPHA_MIN, 1] where it is used (a zero alpha makes D a delta)
 
 
-def ggx_ndf(h: Float[Array, "... 3"], au: Array, av: Array) -> Float[Array, ...]:
+def ggx_ndf(h: Float[Array, "... 3"], au: ArrayLike, av: ArrayLike) -> Float[Array, ...]:
     """Anisotropic GGX distribution of unit half-vectors h; integrates to 1 projected on the normal."""
     x, y, z = h[..., 0] / au, h[..., 1] / av, h[..., 2]
     return jnp.where(z > 0, 1.0 / (jnp.pi * au * av * jnp.square(x * x + y * y + z * z)), 0.0)
 
 
-def smith_g1(v: Float[Array, "... 3"], au: Array, av: Array) -> Float[Array, ...]:
+def smith_g1(v: Float[Array, "... 3"], au: ArrayLike, av: ArrayLike) -> Float[Array, ...]:
     """Smith masking of direction v for anisotropic GGX: 1 / (1 + Lambda), Lambda = (sqrt(1 + a^2 tan^2) - 1) / 2."""
     z2 = jnp.maximum(jnp.square(v[..., 2]), 1e-12)
     a2t2 = (jnp.square(au * v[..., 0]) + jnp.square(av * v[..., 1])) / z2
@@ -33,8 +34,8 @@ def cook_torrance(
     wo: Float[Array, "... 3"],
     diffuse: Float[Array, "... 3"],
     specular: Float[Array, "... 3"],
-    au: Array,
-    av: Array,
+    au: ArrayLike,
+    av: ArrayLike,
 ) -> Float[Array, "... 3"]:
     """BRDF value f(wi, wo) (without the cosine), zero where either direction is below the surface."""
     au = jnp.clip(au, ALPHA_MIN, 1.0)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 from jaxtyping import Array, Float
 
 from .brdf import cook_torrance
@@ -36,8 +37,8 @@ def shade(
     maps: SvbrdfMaps,
     normal: Float[Array, "... 3"],
     points: Float[Array, "... 2"],
-    light: Float[Array, " 2"],
-    intensity: Array,
+    light: Float[Array, " 2"] | tuple[float, float],
+    intensity: ArrayLike,
 ) -> Float[Array, "... 3"]:
     """Linear pixel values of the maps at surface points (x, y, 0) with the given unit normals."""
     p = jnp.concatenate([points, jnp.zeros_like(points[..., :1])], axis=-1)
@@ -61,8 +62,8 @@ def tonemap(x: Array) -> Array:
 def render(
     maps: SvbrdfMaps,
     points: Float[Array, "h w 2"],
-    light: Float[Array, " 2"],
-    intensity: Array,
+    light: Float[Array, " 2"] | tuple[float, float],
+    intensity: ArrayLike,
     flat: bool = False,
 ) -> Float[Array, "h w 3"]:
     """Tone-mapped flash render of (h, w) maps at the given pixel centres; ``flat`` ignores the height."""

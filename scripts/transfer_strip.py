@@ -24,7 +24,7 @@ def plates(size: int) -> dict[str, np.ndarray]:
     grey = steel.mean(axis=-1, keepdims=True)
     return {
         "steel (rotated)": np.rot90(steel).copy(),
-        "gold": np.clip(grey * np.asarray([1.35, 1.05, 0.45]) + np.asarray([0.08, 0.04, 0.0]), 0, 1),
+        "gold": np.clip(grey * np.asarray([0.95, 0.78, 0.42]) + np.asarray([0.1, 0.06, 0.0]), 0, 1),
         "silver": np.clip((grey - grey.mean()) * 1.4 + 0.78, 0, 1) * np.ones(3),
     }
 
@@ -37,6 +37,7 @@ def main() -> None:
     p.add_argument("--work", help="keep the transfer folders here (default: a temporary folder)")
     a = p.parse_args()
     work = Path(a.work or tempfile.mkdtemp())
+    work.mkdir(parents=True, exist_ok=True)
     rows = []
     for i, (name, picture) in enumerate(plates(a.size).items()):
         target = work / f"plate_{i}.png"

@@ -50,9 +50,10 @@ def test_zeroth_order_trajectory_is_the_network_at_each_time():
     for t, z in zip(ts, zs):
         np.testing.assert_allclose(z, net(t, noise), atol=1e-6)
     # advance keeps the noise as the carry (the refresh cycle supervises one noise at R times), no solver steps
-    z1, carry, energy, steps, ok = ZerothOrder().advance(net, noise, -1.0, 1.5)
+    t1 = jnp.float32(1.5)
+    z1, carry, energy, steps, ok = ZerothOrder().advance(net, noise, jnp.float32(-1.0), t1)
     np.testing.assert_array_equal(carry, noise)
-    np.testing.assert_allclose(z1, net(1.5, noise), atol=1e-6)
+    np.testing.assert_allclose(z1, net(t1, noise), atol=1e-6)
     assert float(energy) == 0.0 and int(steps) == 0
 
 
@@ -82,6 +83,20 @@ def test_zeroth_order_run_trains_samples_and_refuses_what_it_cannot_do(zeroth_ru
     # resuming as another order is refused, with the option that would resume it
     code, _, err = _cli(capsys, "train", gif, "--out", run, "--resume", "--iters", "14")
     assert code == 2 and len(err) == 1 and "order 0, not 1" in err[0] and "--order 0" in err[0], err
+
+
+def test_zeroth_order_key_frame_run_resumes_exactly(spots_gif, tmp_path):
+    """The online state of a zeroth-order run is its noise, and a key-frame cycle is shorter than R: an interrupted
+    run resumed from its checkpoint still equals an uninterrupted one."""
+    import equinox as eqx
+
+    cfg = tiny_rgb_config(order=0, keyframes=4, checkpoint_every=4)
+    train(spots_gif, tmp_path / "straight", cfg, progress=False)
+    train(spots_gif, tmp_path / "split", cfg, progress=False, stop_after=6)  # checkpoint of iteration 4 is left
+    train(spots_gif, tmp_path / "split", cfg, progress=False, resume=True)
+    leaves = lambda run: jax.tree_util.tree_leaves(eqx.filter(load_run(run).model, eqx.is_inexact_array))
+    for a, b in zip(leaves(tmp_path / "straight"), leaves(tmp_path / "split")):
+        np.testing.assert_array_equal(a, b)
 
 
 # ---- key frames and a cut-short time range ----
