@@ -168,13 +168,17 @@ def read_config(run: Path) -> dict[str, Any]:
     if not p.is_file():
         raise RunError(f"{run}: not a run folder (no {CONFIG})")
     try:
-        return loads_strict(p.read_text())
+        data = loads_strict(p.read_text())
     except UnicodeDecodeError:
         raise RunError(f"{p}: not valid JSON (not UTF-8 text)") from None
     except json.JSONDecodeError as e:
         raise RunError(f"{p}: not valid JSON ({e.msg} at line {e.lineno})") from None
     except ValueError as e:
         raise RunError(f"{p}: {e}") from None
+    if not isinstance(data, dict):
+        found = {list: "an array", str: "a string", bool: "true/false", type(None): "null"}.get(type(data), "a number")
+        raise RunError(f"{p}: not an ndae run config (a JSON object is expected, found {found})")
+    return data
 
 
 def load_config(run: Path):

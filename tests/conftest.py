@@ -12,6 +12,21 @@ from PIL import Image
 
 os.environ.setdefault("NDAE_OFFLINE", "1")  # never try to download VGG-19 from the tests
 
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_code():
+    """Every XLA:CPU executable maps its code into the process: the whole suite in one process would pass Linux's
+    vm.max_map_count (65,530 by default) and abort in LLVM. Dropping the compiled functions after each test module
+    keeps the count to what one module needs."""
+    yield
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+
+
 # the bundled copy of ../shared/data/exemplars/rusting_steel.webp, so the suite runs in any checkout
 RUSTING_STEEL = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "rusting_steel.webp"
 COPPER = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "copper_patinating.webp"  # flash-lit
