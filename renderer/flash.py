@@ -6,7 +6,7 @@ function serves the centre render, novel flashes, the crop loss and the shuffled
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, SupportsFloat
 
 import jax.numpy as jnp
 from jax.typing import ArrayLike
@@ -37,7 +37,7 @@ def shade(
     maps: SvbrdfMaps,
     normal: Float[Array, "... 3"],
     points: Float[Array, "... 2"],
-    light: Float[Array, " 2"] | tuple[float, float],
+    light: Float[Array, " 2"] | tuple[SupportsFloat, SupportsFloat],
     intensity: ArrayLike,
 ) -> Float[Array, "... 3"]:
     """Linear pixel values of the maps at surface points (x, y, 0) with the given unit normals."""
@@ -55,14 +55,14 @@ def shade(
     return f * (jnp.maximum(wi_l[..., 2], 0.0) * intensity / d2)[..., None]
 
 
-def tonemap(x: Array) -> Array:
+def tonemap(x: ArrayLike) -> Array:
     return jnp.power(jnp.clip(x, 1e-6, 1.0), 1.0 / 2.2)
 
 
 def render(
     maps: SvbrdfMaps,
     points: Float[Array, "h w 2"],
-    light: Float[Array, " 2"] | tuple[float, float],
+    light: Float[Array, " 2"] | tuple[SupportsFloat, SupportsFloat],
     intensity: ArrayLike,
     flat: bool = False,
 ) -> Float[Array, "h w 3"]:

@@ -8,10 +8,14 @@ bitmap row 0 is texture v = 0 (the bottom), ndae's row 0 is the top, so maps are
 
 from __future__ import annotations
 
+from typing import SupportsFloat
+
 import numpy as np
 
 from ndae import renderer
 from ndae.renderer.geometry import FOV_DEG, HALF_EXTENT
+
+Light = tuple[SupportsFloat, SupportsFloat]  # a flash position (x, y) in the z = 1 plane
 
 
 def texture(array: np.ndarray, filter_type: str = "nearest") -> dict:
@@ -60,7 +64,11 @@ def camera(res: int, spp: int) -> dict:
 
 
 def flash_scene(
-    maps: dict[str, np.ndarray], light: tuple[float, float], intensity: float, res: int | None = None, spp: int = 16
+    maps: dict[str, np.ndarray],
+    light: Light,
+    intensity: float,
+    res: int | None = None,
+    spp: int = 16,
 ) -> dict:
     """The flat sample under a flash at (x, y, 1); ``res`` defaults to the map size (one texel per pixel)."""
     import mitsuba as mi
@@ -139,7 +147,7 @@ class FlashSequence:
         self.scene = mi.load_dict(flash_scene(blank_maps(size), (0.0, 0.0), intensity, res, spp))
         self.params = mi.traverse(self.scene)
 
-    def render(self, maps: dict[str, np.ndarray], light: tuple[float, float], seed: int = 0) -> np.ndarray:
+    def render(self, maps: dict[str, np.ndarray], light: Light, seed: int = 0) -> np.ndarray:
         """Linear RGB of one frame's maps under a flash at (x, y, 1)."""
         import mitsuba as mi
 
