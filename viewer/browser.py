@@ -71,8 +71,10 @@ class Page:
         return box.inner_text()
 
     def problems(self) -> list[tuple[str, str]]:
-        """Console errors and warnings, and uncaught page errors."""
-        return [(t, m) for t, m in self.messages if t in ("error", "warning", "pageerror")]
+        """Console errors and warnings, and uncaught page errors; not the GL driver's own performance notes
+        (Chromium's software rasteriser reports e.g. "GPU stall due to ReadPixels" when reading pixels back)."""
+        driver_note = lambda m: "GL Driver Message" in m and "Performance" in m
+        return [(t, m) for t, m in self.messages if t in ("error", "warning", "pageerror") and not driver_note(m)]
 
 
 @contextlib.contextmanager
