@@ -6,17 +6,25 @@ from __future__ import annotations
 def sample_setup(run, size: int | None = None, frames: int | None = None, warmup: bool = False):
     """The run, size and frame times of sample / relight / export (the same defaults, so they produce the same maps
     for the same seed): the exemplar's size and frame count unless ``size`` / ``frames`` say otherwise."""
-    from ndae.ode.memory import check_fits, sample_bytes
-    from ndae.ode.sample import frame_times, load_run
+    from ndae.ode.sample import load_run
 
     loaded = load_run(run)
+    size = size or loaded.config.size
+    return loaded, size, sample_times(loaded, size, frames, warmup)
+
+
+def sample_times(loaded, size: int, frames: int | None = None, warmup: bool = False):
+    """The frame times of a sampled sequence (the exemplar's frame count unless ``frames``), after checking that
+    ``frames`` frames at ``size`` fit in memory."""
+    from ndae.ode.memory import check_fits, sample_bytes
+    from ndae.ode.sample import frame_times
+
     cfg = loaded.config
-    size = size or cfg.size
     n = frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
     check_fits(
         sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n), cfg.unet.multiple
     )
-    return loaded, size, frame_times(cfg, n, warmup=warmup)
+    return frame_times(cfg, n, warmup=warmup)
 
 
 def sample_args(a):

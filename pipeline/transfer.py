@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands import write_relit, write_sequence, write_svbrdf_sample
+from .commands import sample_times, write_relit, write_sequence, write_svbrdf_sample
 
 
 def target_picture(path: str | Path, size: int | None, multiple: int) -> np.ndarray:
@@ -33,8 +33,7 @@ def cmd_transfer(a) -> dict:
 
     from ndae.export.outdir import OutputFolder
     from ndae.ode.checkpoint import write_json
-    from ndae.ode.memory import check_fits, sample_bytes
-    from ndae.ode.sample import frame_times, load_run
+    from ndae.ode.sample import load_run
     from ndae.ode.transfer import transfer_latents
 
     if not Path(a.image).is_file():
@@ -50,9 +49,8 @@ def cmd_transfer(a) -> dict:
     size = picture.shape[0]
     if size % cfg.unet.multiple:
         raise ValueError(f"--size {size} must be a multiple of {cfg.unet.multiple} for this network")
-    n = a.frames or len(loaded.meta.get("exemplar_times", [])) or cfg.frames
-    check_fits(sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n), 1)
-    times = frame_times(cfg, n)
+    times = sample_times(loaded, size, a.frames)
+    n = len(times)
     out = OutputFolder.open(a.out, "transfer", overwrite=a.overwrite)
     tic = time.perf_counter()
     variant = loaded.variant
