@@ -3,7 +3,7 @@
 the same run: exemplar frame 0 repeated (static) and, with ``--framewise``, the frame-wise baseline.
 
     python benchmarks/quality.py EXEMPLAR [EXEMPLAR ...] [--kind rgb|svbrdf] [--preset quick] [--seeds K]
-                                 [--iters N] [--framewise] [--out DIR] [--json]
+                                 [--iters N] [--set FIELD=VALUE]... [--framewise] [--out DIR] [--json]
 
 Frames are sampled at the training size (svBRDF: centre-flash renders at the exemplar size) with as many frames
 as the exemplar has, and paired with the exemplar resized to that size.
@@ -25,7 +25,7 @@ import numpy as np
 from ndae.metrics import non_straightness, realism  # noqa: E402
 from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
 from ndae.metrics.figures import figures  # noqa: E402
-from ndae.ode.config import preset  # noqa: E402
+from ndae.ode.config import TrainConfig, preset  # noqa: E402
 from ndae.ode.exemplar import load_exemplar  # noqa: E402
 from ndae.ode.features import WeightsSource, load_features  # noqa: E402
 from ndae.ode.sample import frame_times, load_run, sample_images  # noqa: E402
@@ -53,13 +53,29 @@ def scores(features, frames: np.ndarray, exemplar: np.ndarray) -> dict:
     }
 
 
+def _override(text: str) -> tuple[str, object]:
+    key, eq, value = text.partition("=")
+    if not eq or key not in {f.name for f in dataclasses.fields(TrainConfig)}:
+        raise argparse.ArgumentTypeError(f"expected FIELD=VALUE with a TrainConfig field, got {text!r}")
+    return key, json.loads(value)
+
+
 def train_and_score(
-    exemplar: str, kind: str, preset_name: str, seed: int, iters: int | None, out: Path, features
+    exemplar: str,
+    kind: str,
+    preset_name: str,
+    seed: int,
+    iters: int | None,
+    out: Path,
+    features,
+    overrides: dict | None = None,
 ) -> tuple[dict, np.ndarray]:
-    cfg = dataclasses.replace(preset(kind, preset_name), seed=seed)
+    cfg = dataclasses.replace(preset(kind, preset_name), seed=seed, **(overrides or {}))
+    cfg.check()
     if iters:
         cfg = cfg.with_iters(iters)
-    run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}_s{seed}"
+    tag = "".join(f"_{k}{v}" for k, v in (overrides or {}).items())
+    run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}{tag}_s{seed}"
     shutil.rmtree(run, ignore_errors=True)
     tic = time.perf_counter()
     train(exemplar, run, cfg, progress=False, weights=WeightsSource.from_environ(os.environ))
@@ -72,7 +88,7 @@ def train_and_score(
     ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end).frames
     row = {
         "exemplar": Path(exemplar).stem,
-        "method": f"ndae {kind} {preset_name}",
+        "method": f"ndae {kind} {preset_name}" + "".join(f" {k}={v}" for k, v in (overrides or {}).items()),
         "seed": seed,
         "iters": len(log),
         "train_s": round(train_s, 1),
@@ -91,6 +107,14 @@ def main() -> None:
     p.add_argument("--preset", default="quick")
     p.add_argument("--seeds", type=_positive, default=1, metavar="K", help="train seeds 0..K-1 of each exemplar")
     p.add_argument("--iters", type=int, help="override the preset's iteration count")
+    p.add_argument(
+        "--set",
+        type=_override,
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field (JSON value), e.g. --set order=0 --set keyframes=5",
+    )
     p.add_argument("--framewise", action="store_true", help="also the frame-wise baseline (slow: ~10 min at 32^2)")
     p.add_argument("--out", default="/tmp/ndae_quality")
     p.add_argument("--json", action="store_true")
@@ -101,7 +125,7 @@ def main() -> None:
     for exemplar in a.exemplars:
         ex = None
         for seed in range(a.seeds):
-            row, ex = train_and_score(exemplar, a.kind, a.preset, seed, a.iters, Path(a.out), features)
+            row, ex = train_and_score(exemplar, a.kind, a.preset, seed, a.iters, Path(a.out), features, dict(a.set))
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
         name = Path(exemplar).stem
