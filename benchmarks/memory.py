@@ -10,7 +10,6 @@ estimate should stay above the measured peak.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import subprocess
 import sys
@@ -19,16 +18,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from ndae.ode.config import preset  # noqa: E402
+from ndae.ode.config import configured  # noqa: E402
 from ndae.ode.memory import train_bytes  # noqa: E402
 
 CHILD = r"""
 import dataclasses, resource, sys
-from ndae.ode.config import preset
+from ndae.ode.config import configured
 from ndae.ode.train import train
 kind, name, size, iters = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
-cfg = preset(kind, name)
-cfg = dataclasses.replace(cfg, size=size, **({"crop": size // 2} if kind == "svbrdf" else {})).with_iters(iters)
+cfg = configured(kind, name, size=size, iters=iters)
 train(sys.argv[5], sys.argv[6], dataclasses.replace(cfg, eval_every=iters), progress=False)
 print("RSS", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
 """
@@ -75,9 +73,7 @@ def main() -> int:
             print(f"{kind} {name} {size}: failed: {r.stderr.strip().splitlines()[-1]}")
             continue
         peak = int(next(line for line in r.stdout.splitlines() if line.startswith("RSS")).split()[1])
-        cfg = preset(kind, name)
-        cfg = dataclasses.replace(cfg, size=size, **({"crop": size // 2} if kind == "svbrdf" else {}))
-        est = train_bytes(cfg)
+        est = train_bytes(configured(kind, name, size=size))
         print(f"{kind:7s} {name:6s} {size:5d} {peak / 1e9:12.2f} {est / 1e9:12.2f} {est / peak:6.2f}", flush=True)
     return 0
 

@@ -3,7 +3,8 @@
 Channels (float32, or half with ``half=True``): ``diffuse.R/G/B``, ``specular.R/G/B`` (linear albedo, [0, 1]),
 ``roughness.u/v`` (GGX alpha along texture +u / +v, [1e-3, 1]), ``height.Y`` (raw, in pixel units: the normal is
 n = normalize(-dh/dx, -dh/dy, 1) with per-pixel central differences), ``normal.X/Y/Z`` (unit, tangent space:
-+X = texture +u = image right, +Y = image up, +Z = out of the surface). Row 0 is the top of the image (+v).
++X = texture +u = image right, +Y = image up, +Z = out of the surface; written for other tools, computed from the
+height: ndae itself always derives the normal from the height). Row 0 is the top of the image (+v).
 
 Every failure is an :class:`ExportError` whose message is one line naming the file.
 """
@@ -17,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from jaxtyping import Float
+
+from ndae.renderer import SvbrdfMaps
 
 FORMAT = "ndae-svbrdf-exr"
 FORMAT_VERSION = 1
@@ -41,14 +43,16 @@ def frame_name(i: int) -> str:
     return f"frame_{i:04d}.exr"
 
 
-def write_frame(path: str | Path, maps: dict[str, np.ndarray], half: bool = False) -> Path:
-    """Write one frame's maps (``LAYERS`` keys; (S, S, k) or (S, S) arrays) as a ZIP-compressed scanline EXR."""
+def write_frame(path: str | Path, maps: SvbrdfMaps, half: bool = False) -> Path:
+    """Write one frame's maps ((S, S) ones) as a ZIP-compressed scanline EXR with the ``LAYERS`` channels (the
+    normal layer derived from the height, for tools that read normal maps)."""
     import OpenEXR
 
     dtype = np.float16 if half else np.float32
+    layers = {**maps._asdict(), "normal": maps.normal()}
     channels = {}
     for layer, names in LAYERS.items():
-        a = np.asarray(maps[layer], np.float32)
+        a = np.asarray(layers[layer], np.float32)
         a = a[..., None] if a.ndim == 2 else a
         if a.shape[-1] != len(names):
             raise ValueError(f"{layer}: expected {len(names)} channels, got shape {a.shape}")
@@ -68,8 +72,8 @@ def write_frame(path: str | Path, maps: dict[str, np.ndarray], half: bool = Fals
     return path
 
 
-def read_frame(path: str | Path) -> dict[str, Float[np.ndarray, "s s k"]]:
-    """One frame's maps as float32 arrays: diffuse/specular/normal (S, S, 3), roughness (S, S, 2), height (S, S)."""
+def read_frame(path: str | Path) -> SvbrdfMaps:
+    """One frame's maps as float32 numpy arrays. The normal layer is not read: ndae's normal is the height's."""
     import OpenEXR
 
     path = Path(path)
@@ -86,11 +90,8 @@ def read_frame(path: str | Path) -> dict[str, Float[np.ndarray, "s s k"]]:
     missing = [c for c in CHANNELS if c not in found]
     if missing:
         raise ExportError(f"{path}: not an ndae svBRDF frame (missing channels {', '.join(missing[:4])})")
-    out = {}
-    for layer, names in LAYERS.items():
-        a = np.stack([found[f"{layer}.{c}"].astype(np.float32) for c in names], axis=-1)
-        out[layer] = a[..., 0] if layer == "height" else a
-    return out
+    layer = lambda name: np.stack([found[f"{name}.{c}"].astype(np.float32) for c in LAYERS[name]], axis=-1)
+    return SvbrdfMaps(layer("diffuse"), layer("specular"), layer("roughness"), layer("height")[..., 0])
 
 
 @contextlib.contextmanager
@@ -177,9 +178,7 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     return m
 
 
-def write_png_maps(
-    path_of: Callable[[str], Path], index: int, maps: dict[str, np.ndarray], bits: int = 8
-) -> list[Path]:
+def write_png_maps(path_of: Callable[[str], Path], index: int, maps: SvbrdfMaps, bits: int = 8) -> list[Path]:
     """PNG map set of one frame for tools that want those: ``{layer}_NNNN.png`` at ``path_of(name)`` (e.g. an
     output folder's claimed paths). Colours are the
     linear values quantised (no gamma: they are BRDF parameters), the normal is stored as n * 0.5 + 0.5,
@@ -187,13 +186,13 @@ def write_png_maps(
     from PIL import Image
 
     top = 255 if bits == 8 else 65535
-    h = maps["height"]
+    h = np.asarray(maps.height)
     layers = {
-        "diffuse": maps["diffuse"],
-        "specular": maps["specular"],
-        "roughness_u": maps["roughness"][..., 0],
-        "roughness_v": maps["roughness"][..., 1],
-        "normal": maps["normal"] * 0.5 + 0.5,
+        "diffuse": maps.diffuse,
+        "specular": maps.specular,
+        "roughness_u": maps.roughness[..., 0],
+        "roughness_v": maps.roughness[..., 1],
+        "normal": np.asarray(maps.normal()) * 0.5 + 0.5,
         "height": (h - h.min()) / max(float(h.max() - h.min()), 1e-12),
     }
     paths = []

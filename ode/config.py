@@ -124,8 +124,10 @@ class TrainConfig:
 
     def check(self) -> None:
         """One-line ConfigErrors for values out of range, and sizes the network or the crop loss cannot use."""
+        from .projection import VARIANTS
+
         choices = {
-            "kind": ("rgb", "svbrdf"),
+            "kind": tuple(VARIANTS),
             "distance": ("swd", "gram"),
             "brdf": ("anisotropic", "isotropic"),
             "features": ("auto", "vgg19", "random", "pca"),
@@ -134,8 +136,6 @@ class TrainConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        from .projection import VARIANTS
-
         losses = VARIANTS[self.kind].phases
         if not self.phases or any(p.loss not in losses for p in self.phases):
             raise ConfigError(f"field 'phases' must list at least one phase, each with a loss of {', '.join(losses)}")
@@ -175,22 +175,11 @@ class TrainConfig:
             raise ConfigError(f"field 'keyframes' must be 0 (every frame) or at least 2, got {self.keyframes}")
         if not 0 < self.until <= 1:
             raise ConfigError(f"field 'until' must be in (0, 1], got {self.until!r}")
-        m = self.unet.multiple
         if not self.t_warmup < self.t_start < self.t_end:
             raise ConfigError(
                 f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}"
             )
-        if self.kind == "svbrdf":
-            from .projection import map_channels
-
-            if not 0 < self.crop <= self.size or self.crop % m:
-                raise ConfigError(
-                    f"crop size {self.crop} must be a positive multiple of {m} and at most the frame size {self.size}"
-                )
-            if self.unet.channels < map_channels(self.brdf) + 1:
-                raise ConfigError(f"{self.unet.channels} latent channels cannot hold the {self.brdf} maps and a height")
-        elif self.size % m:
-            raise ConfigError(f"size {self.size} must be a multiple of {m} for this network")
+        VARIANTS[self.kind].check_config(self)
 
     def with_iters(self, iters: int) -> TrainConfig:
         """Scale every phase so that they add up to ``iters`` (at least one iteration each)."""
@@ -328,14 +317,13 @@ def configured(
     order and the training frames (key frames, the part of the time range)."""
     cfg = preset(kind, name)
     changes: dict[str, Any] = {"seed": seed, "order": order, "keyframes": keyframes, "until": until}
-    if size:
-        changes["size"] = size
-        if cfg.kind == "svbrdf":
-            m = cfg.unet.multiple
-            changes["crop"] = max(m, round(size * cfg.crop / cfg.size / m) * m)
     if features:
         changes["features"] = features
     cfg = dataclasses.replace(cfg, **changes)
+    if size:
+        from .projection import VARIANTS
+
+        cfg = VARIANTS[kind].with_size(cfg, size)
     if brdf:
         cfg = with_brdf(cfg, brdf)
     return cfg.with_iters(iters) if iters else cfg

@@ -12,9 +12,12 @@ Both share one contract, so the trainer and the sampler never ask which one they
 - ``trajectory(model, z0, t0, ts) -> (zs, steps, ok)``: the states at every time of ``ts`` from the initial noise.
 
 ``steps`` counts solver steps (0 for zeroth order); ``ok`` is False when a solve ran out of its budget.
+``has_warmup`` says whether a state exists before t_S (the warm-up from noise, which dynamics transfer replaces).
 """
 
 from __future__ import annotations
+
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -32,6 +35,7 @@ class FirstOrder(eqx.Module):
     max_steps: int = eqx.field(static=True, default=512)
     kinetic: bool = eqx.field(static=True, default=False)
     order: int = eqx.field(static=True, default=1)
+    has_warmup: ClassVar[bool] = True
 
     def advance(
         self, model, carry: Float[Array, "h w c"], t0, t1
@@ -54,6 +58,7 @@ class ZerothOrder(eqx.Module):
     """z(t) = f(t, noise): the network's output at time t is the state itself (the supplement's "zeroth order")."""
 
     order: int = eqx.field(static=True, default=0)
+    has_warmup: ClassVar[bool] = False
 
     def advance(self, model, carry: Float[Array, "h w c"], t0, t1):
         return model(t1, carry), carry, jnp.zeros(()), jnp.zeros((), jnp.int32), jnp.array(True)

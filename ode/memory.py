@@ -51,10 +51,13 @@ def available_bytes() -> int | None:
 def train_bytes(cfg, size: int | None = None) -> float:
     """Estimated peak bytes of training ``cfg`` (at ``size`` instead of ``cfg.size`` if given, the crop scaled
     alike)."""
+    from .projection import VARIANTS
+
     size = size or cfg.size
-    ode = size if cfg.kind == "rgb" else max(1, round(cfg.crop * size / cfg.size))
+    variant = VARIANTS[cfg.kind]
+    ode = variant.ode_size(variant.with_size(cfg, size))
     channels = sum(cfg.unet.widths) + cfg.unet.channels
-    loss_pixels = size * size if cfg.kind == "rgb" else cfg.crops * ode * ode
+    loss_pixels = ode * ode * (cfg.crops if variant.has_maps else 1)  # svBRDF: every crop's render and features
     frames = cfg.frames * size * size * 3 * 4 * 2  # the resized stack and its float64 decode
     return RUNTIME + MARGIN * (ode * ode * channels * PER_CHANNEL_PIXEL + loss_pixels * PER_LOSS_PIXEL + frames)
 

@@ -7,6 +7,7 @@ calls ``variant.appearance``; dynamics transfer calls ``picture`` / ``with_pictu
 
 from __future__ import annotations
 
+import dataclasses
 from abc import abstractmethod
 from typing import ClassVar
 
@@ -18,6 +19,7 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from ndae import renderer
 
+from .config import ConfigError
 from .features import FeatureNet
 from .losses import LOSSES, range_penalty_l1, range_penalty_l2
 from .unet import UNet, UNetConfig
@@ -43,12 +45,33 @@ class Variant(eqx.Module):
     diffuse albedo); dynamics transfer reads and replaces it."""
 
     phases: ClassVar[tuple[str, ...]]  # the losses a training phase may name
+    has_maps: ClassVar[bool] = False  # whether ``maps(z)`` gives svBRDF maps (relight, export, render need them)
+    picture_is: ClassVar[str]  # what the picture channels hold, in words (dynamics transfer reports it)
+    label: ClassVar[str]  # the variant's name in tables and messages
+
+    @classmethod
+    @abstractmethod
+    def from_config(cls, cfg, features: FeatureNet | None) -> Variant: ...
+
+    @classmethod
+    def check_config(cls, cfg) -> None:
+        """ConfigErrors for the sizes this variant cannot train at (the rest of a config is checked by its own
+        ``check``)."""
+        if cfg.size % cfg.unet.multiple:
+            raise ConfigError(f"size {cfg.size} must be a multiple of {cfg.unet.multiple} for this network")
 
     @abstractmethod
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model: ...
 
+    @classmethod
     @abstractmethod
-    def ode_size(self, cfg) -> int: ...
+    def ode_size(cls, cfg) -> int:
+        """The spatial size the ODE is trained at."""
+
+    @classmethod
+    def with_size(cls, cfg, size: int):
+        """The config at another frame size (what ``--size`` means for this variant)."""
+        return dataclasses.replace(cfg, size=size)
 
     @abstractmethod
     def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]: ...
@@ -80,12 +103,19 @@ class RGBVariant(Variant):
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="rgb")
     phases: ClassVar[tuple[str, ...]] = ("global",)
+    picture_is: ClassVar[str] = "the image (latent channels 0-2)"
+    label: ClassVar[str] = "RGB"
+
+    @classmethod
+    def from_config(cls, cfg, features: FeatureNet | None) -> RGBVariant:
+        return cls(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight, noise_std=cfg.noise_std)
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
 
-    def ode_size(self, cfg) -> int:
-        """The spatial size the ODE is trained at: the exemplar's (svBRDF trains at crop size)."""
+    @classmethod
+    def ode_size(cls, cfg) -> int:
+        """The exemplar's size."""
         return cfg.size
 
     def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]:
@@ -131,12 +161,51 @@ class SVBRDFVariant(Variant):
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
     phases: ClassVar[tuple[str, ...]] = ("init", "local")
+    has_maps: ClassVar[bool] = True
+    label: ClassVar[str] = "svBRDF"
+    picture_is: ClassVar[str] = (
+        "the diffuse albedo (channels 0-2; the picture linearised with gamma 2.2); specular, roughness and height "
+        "are the sampled state's"
+    )
+
+    @classmethod
+    def check_config(cls, cfg) -> None:
+        """The ODE runs at crop size: the crop, not the frame, must suit the network."""
+        m = cfg.unet.multiple
+        if not 0 < cfg.crop <= cfg.size or cfg.crop % m:
+            raise ConfigError(
+                f"crop size {cfg.crop} must be a positive multiple of {m} and at most the frame size {cfg.size}"
+            )
+        if cfg.unet.channels < map_channels(cfg.brdf) + 1:
+            raise ConfigError(f"{cfg.unet.channels} latent channels cannot hold the {cfg.brdf} maps and a height")
+
+    @classmethod
+    def from_config(cls, cfg, features: FeatureNet | None) -> SVBRDFVariant:
+        return cls(
+            features,
+            full=cfg.size,
+            crop=cfg.crop,
+            crops=cfg.crops,
+            brdf=cfg.brdf,
+            distance=cfg.distance,
+            penalty_weight=cfg.penalty_weight,
+            height_weight=cfg.height_weight,
+            noise_std=cfg.noise_std,
+        )
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {"log_intensity": jnp.zeros(())})
 
-    def ode_size(self, cfg) -> int:
+    @classmethod
+    def ode_size(cls, cfg) -> int:
+        """The crop's size: the ODE runs on crops of the frame."""
         return cfg.crop
+
+    @classmethod
+    def with_size(cls, cfg, size: int):
+        """The config at another frame size, the crop keeping its ratio to the frame (a multiple of the network's)."""
+        m = cfg.unet.multiple
+        return dataclasses.replace(cfg, size=size, crop=max(m, round(size * cfg.crop / cfg.size / m) * m))
 
     def intensity(self, model: Model) -> Float[Array, ""]:
         return jnp.exp(model.extra["log_intensity"])
@@ -218,20 +287,8 @@ class SVBRDFVariant(Variant):
 VARIANTS = {"rgb": RGBVariant, "svbrdf": SVBRDFVariant}
 
 
-def make_variant(cfg, features: FeatureNet | None):
+def make_variant(cfg, features: FeatureNet | None) -> Variant:
     """The variant a run config describes (``features`` is only needed to evaluate texture losses)."""
-    if cfg.kind == "rgb":
-        return RGBVariant(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight, noise_std=cfg.noise_std)
-    if cfg.kind == "svbrdf":
-        return SVBRDFVariant(
-            features,
-            full=cfg.size,
-            crop=cfg.crop,
-            crops=cfg.crops,
-            brdf=cfg.brdf,
-            distance=cfg.distance,
-            penalty_weight=cfg.penalty_weight,
-            height_weight=cfg.height_weight,
-            noise_std=cfg.noise_std,
-        )
-    raise ValueError(f"unknown kind '{cfg.kind}' (rgb, svbrdf)")
+    if cfg.kind not in VARIANTS:
+        raise ValueError(f"unknown kind '{cfg.kind}' ({', '.join(VARIANTS)})")
+    return VARIANTS[cfg.kind].from_config(cfg, features)

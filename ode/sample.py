@@ -83,7 +83,7 @@ def sample_latents(
     before, after = times[times < cfg.t_start], times[times >= cfg.t_start]
     dynamics = make_dynamics(cfg)
     z0 = loaded.variant.noise(jax.random.PRNGKey(seed), size, cfg.unet.channels)
-    if cfg.order == 0:
+    if not dynamics.has_warmup:
         if len(before) or at_start is not None:
             raise RunError(
                 f"{loaded.path / 'config.json'}: a zeroth-order run maps noise straight to each time of "
@@ -100,15 +100,41 @@ def sample_latents(
     return jnp.concatenate([warm[:-1], zs]), int(s1) + int(s2)
 
 
+@dataclasses.dataclass(frozen=True)
+class Sample:
+    """A sampled trajectory: the latent states at the sampled times and the solver's step count, seen through the
+    run's variant (its appearance for every variant; its svBRDF maps where the variant has maps)."""
+
+    loaded: LoadedRun
+    latents: Float[Array, "n s s c"]
+    steps: int
+
+    def images(self) -> Float[np.ndarray, "n s s 3"]:
+        """The appearance in [0, 1] (svBRDF: the centre-flash render)."""
+        variant, model = self.loaded.variant, self.loaded.model
+        return np.clip(np.asarray(jax.vmap(lambda z: variant.appearance(model, z))(self.latents)), 0.0, 1.0)
+
+    def maps(self) -> renderer.SvbrdfMaps | None:
+        """The maps (leading axis = frame; clipped to their valid ranges, numpy), or None for a variant without."""
+        if not self.loaded.variant.has_maps:
+            return None
+        return jax.vmap(self.loaded.variant.maps)(self.latents).numpy()
+
+
+def sample(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) -> Sample:
+    """The run's trajectory from the noise of ``seed`` at ``times`` and spatial size ``size``. The same run, seed,
+    size and times give exactly the same states (``ndae sample``, ``relight``, ``export`` and ``view`` agree)."""
+    return Sample(loaded, *sample_latents(loaded, size, times, seed))
+
+
 def sample_images(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) -> tuple[np.ndarray, int]:
     """Appearance (N, S, S, 3) in [0, 1] at ``times``, plus the solver's step count."""
-    zs, steps = sample_latents(loaded, size, times, seed)
-    images = jax.vmap(lambda z: loaded.variant.appearance(loaded.model, z))(zs)
-    return np.clip(np.asarray(images), 0.0, 1.0), steps
+    s = sample(loaded, size, times, seed)
+    return s.images(), s.steps
 
 
 def require_svbrdf(loaded: LoadedRun, what: str) -> None:
-    if loaded.config.kind != "svbrdf":
+    if not loaded.variant.has_maps:
         raise RunError(
             f"{loaded.path / 'config.json'}: is a '{loaded.config.kind}' run; {what} needs an svBRDF run "
             f"(ndae train --kind svbrdf)"
@@ -116,12 +142,10 @@ def require_svbrdf(loaded: LoadedRun, what: str) -> None:
 
 
 def sample_maps(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) -> tuple[renderer.SvbrdfMaps, int]:
-    """svBRDF maps (leading axis = frame; clipped to their valid ranges, numpy) at ``times``, and solver steps.
-    The same run, seed, size and times give exactly the same maps (``ndae sample`` and ``ndae relight`` agree)."""
+    """svBRDF maps (leading axis = frame; clipped to their valid ranges, numpy) at ``times``, and solver steps."""
     require_svbrdf(loaded, "sampling maps")
-    zs, steps = sample_latents(loaded, size, times, seed)
-    maps = jax.vmap(loaded.variant.maps)(zs)
-    return renderer.SvbrdfMaps(*(np.asarray(a) for a in maps)), steps
+    s = sample(loaded, size, times, seed)
+    return s.maps(), s.steps
 
 
 @jax.jit
@@ -136,13 +160,3 @@ def render_frames(loaded: LoadedRun, maps: renderer.SvbrdfMaps, lights) -> np.nd
     lights = np.broadcast_to(np.asarray(lights, np.float32), (n, 2))
     intensity = loaded.variant.intensity(loaded.model)
     return np.asarray(_render_frames(maps, jnp.asarray(lights), intensity))
-
-
-@jax.jit
-def _normals(height):
-    return jax.vmap(renderer.height_to_normal)(height)
-
-
-def normals(maps: renderer.SvbrdfMaps) -> np.ndarray:
-    """Normal maps (N, S, S, 3) of per-frame maps (unit vectors, z up)."""
-    return np.asarray(_normals(jnp.asarray(maps.height)))

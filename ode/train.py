@@ -188,6 +188,123 @@ def _resolve_run(
     return cfg, exemplar_path
 
 
+@dataclasses.dataclass
+class _Progress:
+    """What changes from one iteration to the next, and what a checkpoint holds besides the iteration count."""
+
+    model: Model
+    opt_state: Any
+    z: Any  # the online state the next iteration continues from
+    t0: float  # its time
+    plateau: Plateau
+
+    @classmethod
+    def start(cls, run: Path, like: dict, cfg: TrainConfig, resume: bool) -> tuple[int, _Progress]:
+        """(first iteration, state): a fresh run's, or a resumed run's from its checkpoint (its log cut to match)."""
+        header: dict[str, Any] = {"iter": 0, "lr": cfg.lr, "plateau_best": math.inf, "plateau_iter": 0}
+        state, t0 = like, cfg.t_warmup
+        if resume and (run / CHECKPOINT).exists():
+            header, state = load_checkpoint(run / CHECKPOINT, like)
+            t0 = float(header["t0"])
+        if resume:
+            truncate_log(run / LOG, int(header["iter"]))
+        plateau = Plateau(float(header["lr"]), float(header["plateau_best"]), int(header["plateau_iter"]))
+        progress = cls(state["model"], state["opt_state"], state["z"], t0, plateau)
+        progress.set_lr()
+        return int(header["iter"]), progress
+
+    def set_lr(self) -> None:
+        self.opt_state.hyperparams["learning_rate"] = jnp.asarray(self.plateau.lr, jnp.float32)
+
+    def save(self, path: Path, it: int) -> None:
+        p = self.plateau
+        header = {"iter": it, "lr": p.lr, "plateau_best": p.best, "plateau_iter": p.best_iter, "t0": self.t0}
+        save_checkpoint(path, header, {"model": self.model, "opt_state": self.opt_state, "z": self.z})
+
+
+@dataclasses.dataclass(frozen=True)
+class _Loop:
+    """What every iteration of one :func:`train` call shares."""
+
+    run: Path
+    cfg: TrainConfig
+    variant: Any
+    opt: optax.GradientTransformation
+    step: Callable
+    inference: Callable
+    supervision: Supervision
+    frames: np.ndarray  # numpy: indexing a device array with a new Python int would compile each time
+    ode_size: int
+    bounds: np.ndarray  # the first iteration of each phase, and the total
+
+    def enter_phase(self, p: _Progress, i: int) -> tuple[Any, int]:
+        """The phase of iteration ``i`` and the iteration's index in it; at a phase's first iteration, its own
+        optimiser and learning rate (a new loss starts a new plateau record)."""
+        idx = int(np.searchsorted(self.bounds, i, side="right") - 1)
+        phase, local = self.cfg.phases[idx], i - int(self.bounds[idx])
+        if local == 0:
+            if phase.fresh_optimizer:
+                p.opt_state = self.opt.init(eqx.filter(p.model, eqx.is_inexact_array))
+            if phase.lr is not None or phase.fresh_optimizer:
+                p.plateau = Plateau(p.plateau.lr if phase.lr is None else phase.lr, best_iter=i)
+            p.set_lr()
+        return phase, local
+
+    def iteration(self, p: _Progress, i: int) -> dict[str, Any]:
+        """One step of Alg. 1 on ``p``; returns the log record."""
+        cfg = self.cfg
+        phase, local = self.enter_phase(p, i)
+        refresh = self.supervision.refresh(phase.refresh)
+        k = local % refresh
+        nkey, tkey, lkey = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i), 3)
+        if k == 0:
+            p.z, p.t0 = self.variant.noise(nkey, self.ode_size, cfg.unet.channels), cfg.t_warmup
+        t1, j = self.supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
+        tic = time.perf_counter()
+        t0, target = jnp.float32(p.t0), self.frames[j]
+        model, opt_state, loss, carry, steps, ok = self.step(
+            self.variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey
+        )
+        loss = float(loss)
+        check_solve(ok, steps, cfg.max_steps, p.t0, t1)
+        if not math.isfinite(loss):
+            ckpt = self.run / CHECKPOINT
+            raise NaNLossError(
+                f"{self.run}: loss became {loss} at iteration {i} (t={t1:.3f}); stopped, the last good checkpoint "
+                f"({ckpt.name}, iteration {checkpoint_iteration(ckpt)}) is untouched"
+            )
+        rec = {
+            "iter": i,
+            "loss": loss,
+            "steps": int(steps),
+            "lr": p.plateau.lr,
+            "seconds": round(time.perf_counter() - tic, 4),
+            "phase": phase.loss,
+            "t0": round(p.t0, 4),
+            "t1": round(t1, 4),
+        }
+        p.model, p.opt_state, p.z, p.t0 = model, opt_state, carry, t1
+        if (i + 1) % cfg.eval_every == 0 or i + 1 == cfg.iters:
+            rec["eval_loss"], images, rec["eval_steps"] = self.inference(self.variant, phase.loss, p.model)
+            if p.plateau.update(rec["eval_loss"], i + 1, cfg.plateau_patience, cfg.lr_min):
+                p.set_lr()
+            _preview(images, self.run / "previews" / f"iter_{i + 1:06d}.png")
+        return rec
+
+
+def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exemplar: Exemplar) -> dict[str, Any]:
+    """config.json: the config, where the exemplar is, the feature network, the times, the device."""
+    return {
+        **cfg.to_dict(),
+        "exemplar": str(Path(exemplar_path).resolve()),
+        "feature_net": features.info,
+        "ndae_version": __version__,
+        "exemplar_times": whole.times.tolist(),
+        "training_times": exemplar.times.tolist(),
+        "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind},
+    }
+
+
 def train(
     exemplar_path: str | Path,
     run_dir: str | Path,
@@ -208,7 +325,6 @@ def train(
     from tqdm import tqdm
 
     run = Path(run_dir)
-    ckpt_path = run / CHECKPOINT
     cfg, exemplar_path = _resolve_run(run, cfg, resume, extend_to, exemplar_path)
     cfg.check()
     check_fits(train_bytes(cfg), f"training at {cfg.size}x{cfg.size}", lambda s: train_bytes(cfg, s), cfg.unet.multiple)
@@ -223,132 +339,44 @@ def train(
     run.mkdir(parents=True, exist_ok=True)
     with RunLock(run):  # one trainer per run folder
         remove_stale_temporaries(run)
-
-        header: dict[str, Any] = {
-            "iter": 0,
-            "lr": cfg.lr,
-            "plateau_best": math.inf,
-            "plateau_iter": 0,
-            "t0": cfg.t_warmup,
-        }
-        state = like
-        if resume and ckpt_path.exists():
-            header, state = load_checkpoint(ckpt_path, like)
-            truncate_log(run / LOG, header["iter"])
-        elif resume:
-            truncate_log(run / LOG, 0)
-        meta = {
-            **cfg.to_dict(),
-            "exemplar": str(Path(exemplar_path).resolve()),
-            "feature_net": features.info,
-            "ndae_version": __version__,
-            "exemplar_times": whole.times.tolist(),
-            "training_times": exemplar.times.tolist(),
-            "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind},
-        }
-        write_json(run / CONFIG, meta)
-
-        model, opt_state, z = state["model"], state["opt_state"], state["z"]
-        start, t0 = int(header["iter"]), float(header["t0"])
-        plateau = Plateau(float(header["lr"]), float(header["plateau_best"]), int(header["plateau_iter"]))
-        opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
-
+        start, state = _Progress.start(run, like, cfg, resume)
+        write_json(run / CONFIG, _run_meta(cfg, exemplar_path, features, whole, exemplar))
         dynamics = make_dynamics(cfg)
-        step_fn, inference = make_train_step(opt, cfg, dynamics), make_inference(cfg, dynamics, exemplar)
-        supervision = Supervision(exemplar, sparse=cfg.keyframes > 0)
-        frames = exemplar.frames  # numpy: indexing a device array with a new Python int would compile each time
-        base_key = jax.random.PRNGKey(cfg.seed)
-        ode_size = like["z"].shape[0]
-        total = cfg.iters
-        end = total if stop_after is None else min(total, stop_after)
-        bounds = np.cumsum([0] + [p.iters for p in cfg.phases])
-
-        def checkpoint(it):
-            h = {
-                "iter": it,
-                "lr": plateau.lr,
-                "plateau_best": plateau.best,
-                "plateau_iter": plateau.best_iter,
-                "t0": t0,
-            }
-            save_checkpoint(ckpt_path, h, {"model": model, "opt_state": opt_state, "z": z})
-
-        started = time.perf_counter()
-        bar = tqdm(
-            total=total,
-            initial=start,
-            disable=not progress,
-            desc=f"train {cfg.kind} ({jax.default_backend()})",
-            unit="it",
-            dynamic_ncols=True,
+        loop = _Loop(
+            run,
+            cfg,
+            variant,
+            opt,
+            make_train_step(opt, cfg, dynamics),
+            make_inference(cfg, dynamics, exemplar),
+            Supervision(exemplar, sparse=cfg.keyframes > 0),
+            exemplar.frames,
+            like["z"].shape[0],
+            np.cumsum([0] + [p.iters for p in cfg.phases]),
         )
+        end = cfg.iters if stop_after is None else min(cfg.iters, stop_after)
+        started = time.perf_counter()
+        style = dict(desc=f"train {cfg.kind} ({jax.default_backend()})", unit="it", dynamic_ncols=True)
         losses: list[float] = []
-        with open(run / LOG, "a") as log:
-            for i in range(start, end):
-                phase_idx = int(np.searchsorted(bounds, i, side="right") - 1)
-                phase = cfg.phases[phase_idx]
-                local = i - int(bounds[phase_idx])
-                if local == 0 and phase.fresh_optimizer:
-                    opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
-                if local == 0 and (phase.lr is not None or phase.fresh_optimizer):
-                    plateau = Plateau(plateau.lr if phase.lr is None else phase.lr, best_iter=i)  # a new loss: new best
-                if local == 0:
-                    opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
-                refresh = supervision.refresh(phase.refresh)
-                k = local % refresh
-                key = jax.random.fold_in(base_key, i)
-                nkey, tkey, lkey = jax.random.split(key, 3)
-                if k == 0:
-                    z = variant.noise(nkey, ode_size, cfg.unet.channels)
-                    t0 = cfg.t_warmup
-                t1, j = supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
-                target = frames[j]
-                tic = time.perf_counter()
-                new_model, new_opt, loss, carry, steps, ok = step_fn(
-                    variant, phase.loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1), target, lkey
-                )
-                loss = float(loss)
-                check_solve(ok, steps, cfg.max_steps, t0, t1)
-                if not math.isfinite(loss):
-                    bar.close()
-                    raise NaNLossError(
-                        f"{run}: loss became {loss} at iteration {i} (t={t1:.3f}); stopped, the last good checkpoint "
-                        f"({ckpt_path.name}, iteration {checkpoint_iteration(ckpt_path)}) is untouched"
-                    )
-                seconds = time.perf_counter() - tic
-                rec = {
-                    "iter": i,
-                    "loss": loss,
-                    "steps": int(steps),
-                    "lr": plateau.lr,
-                    "seconds": round(seconds, 4),
-                    "phase": phase.loss,
-                    "t0": round(t0, 4),
-                    "t1": round(t1, 4),
-                }
-                model, opt_state, z, t0 = new_model, new_opt, carry, t1
-                losses.append(loss)
-                if (i + 1) % cfg.eval_every == 0 or i + 1 == total:
-                    ev_loss, images, ev_steps = inference(variant, phase.loss, model)
-                    rec["eval_loss"], rec["eval_steps"] = ev_loss, ev_steps
-                    if plateau.update(ev_loss, i + 1, cfg.plateau_patience, cfg.lr_min):
-                        opt_state.hyperparams["learning_rate"] = jnp.asarray(plateau.lr, jnp.float32)
-                    _preview(images, run / "previews" / f"iter_{i + 1:06d}.png")
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
-                bar.set_postfix(loss=f"{loss:.4g}", steps=int(steps), lr=f"{plateau.lr:.2g}", refresh=False)
-                bar.update(1)
-                out_of_time = time_budget is not None and time.perf_counter() - started > time_budget
-                if (i + 1) % cfg.checkpoint_every == 0 or i + 1 == end or out_of_time:
-                    checkpoint(i + 1)
-                if out_of_time:
-                    end = i + 1
-                    break
-        bar.close()
+        with tqdm(total=cfg.iters, initial=start, disable=not progress, **style) as bar:
+            with open(run / LOG, "a") as log:
+                for i in range(start, end):
+                    rec = loop.iteration(state, i)
+                    losses.append(rec["loss"])
+                    log.write(json.dumps(rec) + "\n")
+                    log.flush()
+                    bar.set_postfix(loss=f"{rec['loss']:.4g}", steps=rec["steps"], lr=f"{rec['lr']:.2g}", refresh=False)
+                    bar.update(1)
+                    out_of_time = time_budget is not None and time.perf_counter() - started > time_budget
+                    if (i + 1) % cfg.checkpoint_every == 0 or i + 1 == end or out_of_time:
+                        state.save(run / CHECKPOINT, i + 1)
+                    if out_of_time:
+                        end = i + 1
+                        break
         return {
             "run": str(run),
             "iters_done": end,
-            "iters_total": total,
+            "iters_total": cfg.iters,
             "final_loss": losses[-1] if losses else None,
             "features": features.info["features"],
         }

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ndae.ode.exemplar import ANIMATION_SUFFIXES, IMAGE_SUFFIXES, VIDEO_SUFFIXES
+from ndae.ode.projection import VARIANTS
 
 FORMAT = "ndae-batch"
 FORMAT_VERSION = 1
@@ -193,7 +194,7 @@ def state(job: Job, root: Path, export: bool, evaluate: bool) -> str:
 def _steps(job: Job, folder: Path, export: bool, evaluate: bool) -> dict[str, tuple[Path, Path]]:
     """The output steps a job asks for: (what the step writes, the file that says it is done)."""
     steps = {"sample": (folder / "sample", folder / "sample" / "sample.json")}
-    if export and job.kind == "svbrdf":
+    if export and VARIANTS[job.kind].has_maps:
         steps["export"] = (folder / "export", folder / "export" / "manifest.json")
     if evaluate:
         steps["evaluate"] = (folder / "metrics.json", folder / "metrics.json")

@@ -4,7 +4,6 @@ code 2."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import os
 import sys
@@ -405,7 +404,7 @@ def cmd_sample(a) -> dict:
     loaded, size, times = sample_args(a)
     with out:
         info, _ = sample_run(loaded, size, times, a.seed, out, a.fps)
-    where = "centre/, maps/" if loaded.config.kind == "svbrdf" else "frames/"
+    where = ", ".join(f"{name}/" for name in ("frames", "centre", "maps") if name in info)
     print(
         f"sampled {len(times)} frames at {size}x{size} in {info['seconds']:.1f} s ({info['solver_steps']} solver "
         f"steps) -> {out.root}/ ({where} and videos)"
@@ -415,16 +414,12 @@ def cmd_sample(a) -> dict:
 
 def _demo_train(a, kind: str):
     from ndae.ode.checkpoint import CONFIG
-    from ndae.ode.config import preset
+    from ndae.ode.config import configured
     from ndae.ode.train import train
 
     exemplar = Path(a.exemplar) if a.exemplar else BUNDLED[kind]
     run = Path(a.out) / "run"
-    cfg = preset(kind, "quick")
-    if a.size:
-        cfg = dataclasses.replace(cfg, size=a.size, crop=a.size // 2 if kind == "svbrdf" else 0)
-    if a.iters:
-        cfg = cfg.with_iters(a.iters)
+    cfg = configured(kind, "quick", size=a.size, iters=a.iters)
     print(
         f"ndae demo: training the quick {kind} preset ({cfg.iters} iterations at {cfg.size}x{cfg.size}) on "
         f"{exemplar.name}"
@@ -482,8 +477,7 @@ def _demo(a, files, tic: float) -> dict:
         "features": loaded.meta["feature_net"]["features"],
     }
     lines = [f"run folder (config, checkpoint, log, previews): {run}"]
-    outputs = _demo_svbrdf if a.kind == "svbrdf" else _demo_rgb
-    more, more_lines = outputs(loaded, exemplar, cfg, times, picks, files)
+    more, more_lines = DEMO_OUTPUTS[a.kind](loaded, exemplar, cfg, times, picks, files)
     summary.update(more)
     lines += more_lines
     wall = time.perf_counter() - tic
@@ -579,6 +573,9 @@ def _demo_rgb(loaded, exemplar, cfg, times, picks, files) -> tuple[dict, list[st
         f"exemplar (top) vs synthesis (bottom) at six times: {out / 'strip.png'}",
     ]
     return summary, lines
+
+
+DEMO_OUTPUTS = {"rgb": _demo_rgb, "svbrdf": _demo_svbrdf}  # what the demo writes after training, by kind
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 def sample_setup(run, size: int | None = None, frames: int | None = None, warmup: bool = False):
     """The run, size and frame times of sample / relight / export (the same defaults, so they produce the same maps
@@ -54,9 +56,10 @@ def sample_run(loaded, size: int, times, seed: int, out, fps: float) -> tuple[di
 
     from ndae.export.media import video_upscale, write_gif
     from ndae.ode.checkpoint import write_json
-    from ndae.ode.sample import sample_images
+    from ndae.ode.sample import sample
 
     tic = time.perf_counter()
+    sampled = sample(loaded, size, times, seed=seed)
     info = {
         "format": "ndae-sample",
         "run": str(Path(loaded.path).resolve()),
@@ -65,19 +68,18 @@ def sample_run(loaded, size: int, times, seed: int, out, fps: float) -> tuple[di
         "size": size,
         "seed": seed,
         "times": [round(float(t), 6) for t in times],
+        "solver_steps": sampled.steps,
     }
-    if loaded.config.kind == "svbrdf":
-        from ndae.ode.sample import sample_maps
-
-        maps, steps = sample_maps(loaded, size, times, seed=seed)
+    maps = sampled.maps()
+    if maps is not None:
         sequences = write_svbrdf_sample(loaded, maps, out, fps)
-        info.update(solver_steps=steps, **sequences.pop("info"))
+        info.update(sequences.pop("info"))
         sequences["maps"] = maps
     else:
-        images, steps = sample_images(loaded, size, times, seed=seed)
+        images = sampled.images()
         write_sequence(images, out, "frames", "sample.mp4", fps)
         write_gif(images, out.path("sample.gif"), fps=fps, upscale=video_upscale(size))
-        info.update(solver_steps=steps, frames=str(out.root / "frames"), video=str(out.root / "sample.mp4"))
+        info.update(frames=str(out.root / "frames"), video=str(out.root / "sample.mp4"))
         sequences = {"frames": images}
     info["seconds"] = round(time.perf_counter() - tic, 3)
     write_json(out.path("sample.json"), info)
@@ -88,11 +90,11 @@ def write_svbrdf_sample(loaded, maps, out, fps: float) -> dict:
     """Centre-flash renders and map sheets (D, S, Ru, Rv, N) of per-frame maps: centre/, maps/ and their MP4s;
     returns {"centre": renders, "sheets": sheets, "info": what sample.json records}."""
     from ndae.export.maps import SHEET_ORDER, map_sheets
-    from ndae.ode.sample import normals, render_frames
+    from ndae.ode.sample import render_frames
 
     centre = render_frames(loaded, maps, (0.0, 0.0))
     write_sequence(centre, out, "centre", "centre.mp4", fps)
-    sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, normals(maps))
+    sheets = map_sheets(maps.diffuse, maps.specular, maps.roughness, np.asarray(maps.normal()))
     write_sequence(sheets, out, "maps", "maps.mp4", fps)
     info = {
         "brdf": loaded.config.brdf,

@@ -80,18 +80,15 @@ def _method_frames(run: Path):
         info, frames = load_framewise(run)
         times = np.asarray(info["exemplar_times"])
         return "framewise", "frame-wise (Gatys-style)", frames, times, None, info["size"], info
-    from ndae.ode.sample import render_frames, sample_images, sample_maps
+    from ndae.ode.sample import render_frames, sample
 
     loaded, size, times = sample_setup(run)
     cfg = loaded.config
     unit = (times - cfg.t_start) / (cfg.t_end - cfg.t_start)
-    if cfg.kind == "svbrdf":
-        maps, _ = sample_maps(loaded, size, times, seed=0)
-        frames = render_frames(loaded, maps, (0.0, 0.0))
-        relight = lambda xy: render_frames(loaded, maps, xy)
-        return "svbrdf", f"ndae svBRDF ({cfg.preset})", frames, unit, relight, size, meta
-    frames, _ = sample_images(loaded, size, times, seed=0)
-    return "rgb", f"ndae RGB ({cfg.preset})", frames, unit, None, size, meta
+    sampled = sample(loaded, size, times, seed=0)
+    maps = sampled.maps()
+    relight = None if maps is None else (lambda xy: render_frames(loaded, maps, xy))
+    return cfg.kind, f"ndae {loaded.variant.label} ({cfg.preset})", sampled.images(), unit, relight, size, meta
 
 
 def frame_split(meta: dict, ex, unit: np.ndarray) -> dict[str, np.ndarray] | None:
@@ -177,7 +174,7 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
                 if mask.any():
                     r = realism(features, frames[mask], targets[mask], seed=seed)
                     row["frames_split"][name] = {"frames": int(mask.sum()), "gram": r["gram"], "swd": r["swd"]}
-        if kind == "svbrdf" and relit_gt:
+        if relight is not None and relit_gt:
             novel = {}
             for light in NOVEL_LIGHTS:
                 gt = frames_of(str(Path(relit_gt) / light), size)

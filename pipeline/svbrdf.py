@@ -46,20 +46,11 @@ def write_maps(
     from ndae import renderer
     from ndae.export.exr import CHANNELS, MANIFEST, frame_name, write_frame, write_manifest, write_png_maps
     from ndae.ode import __version__
-    from ndae.ode.sample import normals
 
     at = lambda name: out.path(f"{sub}/{name}" if sub else name)
-    size = int(maps.height.shape[1])
-    ns = normals(maps)
     frames = []
     for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True, disable=not progress):
-        m = {
-            "diffuse": maps.diffuse[i],
-            "specular": maps.specular[i],
-            "roughness": maps.roughness[i],
-            "height": maps.height[i],
-            "normal": ns[i],
-        }
+        m = maps.frame(i)
         write_frame(at(frame_name(i)), m, half=half)
         if png:
             write_png_maps(lambda name: at(f"png/{name}"), i, m, bits=png)
@@ -76,7 +67,7 @@ def write_maps(
         "run": str(Path(loaded.path).resolve()),
         "iteration": loaded.iteration,
         "seed": seed,
-        "size": size,
+        "size": maps.size,
         "t_start": cfg.t_start,
         "t_end": cfg.t_end,
         "frames": frames,

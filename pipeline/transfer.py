@@ -29,18 +29,17 @@ def target_picture(path: str | Path, size: int | None, multiple: int) -> np.ndar
 
 
 def cmd_transfer(a) -> dict:
-    import jax
-
     from ndae.export.outdir import OutputFolder
     from ndae.ode.checkpoint import write_json
-    from ndae.ode.sample import load_run
+    from ndae.ode.dynamics import make_dynamics
+    from ndae.ode.sample import Sample, load_run
     from ndae.ode.transfer import transfer_latents
 
     if not Path(a.image).is_file():
         raise ValueError(f"{a.image}: no such image file")
     loaded = load_run(a.run)
     cfg = loaded.config
-    if cfg.order == 0:
+    if not make_dynamics(cfg).has_warmup:
         raise ValueError(
             f"{Path(a.run) / 'config.json'}: a zeroth-order run has no state to carry a picture; transfer needs an "
             f"ODE run (order 1)"
@@ -64,10 +63,7 @@ def cmd_transfer(a) -> dict:
         "size": size,
         "seed": a.seed,
         "times": [round(float(t), 6) for t in times],
-        "replaced": "the image (latent channels 0-2)"
-        if cfg.kind == "rgb"
-        else "the diffuse albedo (channels 0-2; the picture linearised with gamma 2.2); specular, roughness and "
-        "height are the sampled state's",
+        "replaced": variant.picture_is,
         "encoding": encoding.to_dict(),
         "solver_steps": steps,
     }
@@ -77,11 +73,12 @@ def cmd_transfer(a) -> dict:
 
     with out:
         Image.fromarray(to_uint8(picture)).save(out.path("target.png"))
-        if cfg.kind == "svbrdf":
-            info.update(_write_svbrdf(loaded, zs, times, a, out))
+        sampled = Sample(loaded, zs, steps)
+        maps = sampled.maps()
+        if maps is not None:
+            info.update(_write_svbrdf(loaded, maps, times, a, out))
         else:
-            frames = np.clip(np.asarray(jax.vmap(lambda z: variant.appearance(loaded.model, z))(zs)), 0.0, 1.0)
-            write_sequence(frames, out, "frames", "transfer.mp4", a.fps)
+            write_sequence(sampled.images(), out, "frames", "transfer.mp4", a.fps)
             info["frames"] = str(out.root / "frames")
         info["seconds"] = round(time.perf_counter() - tic, 3)
         write_json(out.path("transfer.json"), info)
@@ -92,16 +89,12 @@ def cmd_transfer(a) -> dict:
     return info
 
 
-def _write_svbrdf(loaded, zs, times, a, out) -> dict:
+def _write_svbrdf(loaded, maps, times, a, out) -> dict:
     """Centre renders, map sheets, novel-flash renders and an export folder of the transferred maps."""
-    import jax
-
-    from ndae import renderer
     from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
     from .svbrdf import write_maps
 
-    maps = renderer.SvbrdfMaps(*(np.asarray(x) for x in jax.vmap(loaded.variant.maps)(zs)))
     written = write_svbrdf_sample(loaded, maps, out, a.fps)
     named = [(light, np.broadcast_to(np.asarray(LIGHTS[light], np.float32), (len(times), 2))) for light in NOVEL_LIGHTS]
     write_relit(loaded, maps, named, out.within("relit"), a.fps)

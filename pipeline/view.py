@@ -42,20 +42,21 @@ def cmd_view(a) -> dict:
         with out:
             view = build_svbrdf(source, manifest, out, title=source.name, frames=a.frames)
     else:
-        from ndae.ode.sample import sample_images
+        from ndae.ode.sample import sample
 
-        from .svbrdf import export_maps
+        from .svbrdf import write_maps
 
         out = OutputFolder.open(root, "view", overwrite=a.overwrite)
         loaded, size, times = sample_setup(source, a.size, a.frames)
         title = f"{source.name} (iteration {loaded.iteration}, seed {a.seed})"
         with out:
-            if loaded.config.kind == "svbrdf":
-                manifest, _ = export_maps(loaded, size, times, a.seed, out, "export", png=8)
+            sampled = sample(loaded, size, times, seed=a.seed)
+            maps = sampled.maps()
+            if maps is not None:
+                manifest = write_maps(loaded, maps, times, a.seed, out, "export", png=8)
                 view = build_svbrdf(out.root / "export", manifest, out, title=title)
             else:
-                images, _ = sample_images(loaded, size, times, seed=a.seed)
-                view = build_rgb(images, times, out, title=title)
+                view = build_rgb(sampled.images(), times, out, title=title)
     n, size = len(view["frames"]), view["size"]
     print(f"ndae view: {view['kind']} viewer of {n} frames at {size}x{size} -> {out.root}/index.html")
     if a.serve:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import NamedTuple, SupportsFloat
 
 import jax.numpy as jnp
+import numpy as np
 from jax.typing import ArrayLike
 from jaxtyping import Array, Float
 
@@ -18,15 +19,29 @@ from .normals import height_to_normal, shading_frame
 
 
 class SvbrdfMaps(NamedTuple):
-    """One svBRDF: diffuse and specular albedo, roughness (alpha_u, alpha_v) and height, on any leading shape."""
+    """The svBRDF maps of one frame (h, w) or a stack of frames (n, h, w), as JAX or numpy arrays: diffuse and
+    specular albedo (linear), GGX roughness (alpha_u, alpha_v) and height. The one type for maps from the projection
+    to the EXR files and Mitsuba; the normal is not stored but derived from the height (:meth:`normal`)."""
 
-    diffuse: Float[Array, "... 3"]
-    specular: Float[Array, "... 3"]
-    roughness: Float[Array, "... 2"]
-    height: Float[Array, ...]
+    diffuse: Float[Array | np.ndarray, "*frames h w 3"]
+    specular: Float[Array | np.ndarray, "*frames h w 3"]
+    roughness: Float[Array | np.ndarray, "*frames h w 2"]
+    height: Float[Array | np.ndarray, "*frames h w"]
 
-    def normal(self) -> Float[Array, "h w 3"]:
+    def normal(self) -> Float[Array, "*frames h w 3"]:
         return height_to_normal(self.height)
+
+    @property
+    def size(self) -> int:
+        return int(self.height.shape[-1])
+
+    def frame(self, i: int) -> SvbrdfMaps:
+        """The maps of frame ``i`` of a stack."""
+        return SvbrdfMaps(*(a[i] for a in self))
+
+    def numpy(self) -> SvbrdfMaps:
+        """The same maps as float32 numpy arrays."""
+        return SvbrdfMaps(*(np.asarray(a, np.float32) for a in self))
 
 
 def _unit(v):

@@ -5,13 +5,16 @@ tangent = world x orthogonalised against n, bitangent = n x tangent."""
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 from jaxtyping import Array, Float
 
 
-def height_to_normal(height: Float[Array, "h w"]) -> Float[Array, "h w 3"]:
-    p = jnp.pad(height, 1, mode="edge")
-    dhdx = (p[1:-1, 2:] - p[1:-1, :-2]) * 0.5
-    dhdy = (p[:-2, 1:-1] - p[2:, 1:-1]) * 0.5  # the row above is +y
+def height_to_normal(height: Float[ArrayLike, "*frames h w"]) -> Float[Array, "*frames h w 3"]:
+    """Unit normals of height maps (of one frame or a stack of frames)."""
+    height = jnp.asarray(height)
+    p = jnp.pad(height, [(0, 0)] * (height.ndim - 2) + [(1, 1), (1, 1)], mode="edge")
+    dhdx = (p[..., 1:-1, 2:] - p[..., 1:-1, :-2]) * 0.5
+    dhdy = (p[..., :-2, 1:-1] - p[..., 2:, 1:-1]) * 0.5  # the row above is +y
     n = jnp.stack([-dhdx, -dhdy, jnp.ones_like(height)], axis=-1)
     return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
 

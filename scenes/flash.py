@@ -13,6 +13,7 @@ from typing import SupportsFloat
 import numpy as np
 
 from ndae import renderer
+from ndae.renderer import SvbrdfMaps
 from ndae.renderer.geometry import FOV_DEG, HALF_EXTENT
 
 Light = tuple[SupportsFloat, SupportsFloat]  # a flash position (x, y) in the z = 1 plane
@@ -22,21 +23,26 @@ def texture(array: np.ndarray, filter_type: str = "nearest") -> dict:
     """A raw (linear, no sRGB decoding) repeating bitmap texture of an (S, S) or (S, S, 3) ndae map."""
     import mitsuba as mi
 
-    a = np.ascontiguousarray(np.flipud(np.asarray(array, np.float32)))
+    a = np.ascontiguousarray(np.flipud(np.asarray(array, np.float32)))  # (S, S, 1) and (S, S) alike
     return {"type": "bitmap", "bitmap": mi.Bitmap(a), "raw": True, "filter_type": filter_type, "wrap_mode": "repeat"}
 
 
-def ndae_bsdf(maps: dict[str, np.ndarray], filter_type: str = "nearest", uv_scale: float = 1.0) -> dict:
-    """The ``ndae`` BSDF dict for one frame's maps (export/exr.py's layers: diffuse, specular, roughness, normal)."""
+def plugin_textures(maps: SvbrdfMaps) -> dict[str, np.ndarray]:
+    """One frame's maps as the ``ndae`` plugin's textures: diffuse, specular, alpha_u, alpha_v (S, S, 1), normal."""
+    return {
+        "diffuse": np.asarray(maps.diffuse, np.float32),
+        "specular": np.asarray(maps.specular, np.float32),
+        "alpha_u": np.asarray(maps.roughness[..., 0:1], np.float32),
+        "alpha_v": np.asarray(maps.roughness[..., 1:2], np.float32),
+        "normal": np.asarray(maps.normal(), np.float32),
+    }
+
+
+def ndae_bsdf(maps: SvbrdfMaps, filter_type: str = "nearest", uv_scale: float = 1.0) -> dict:
+    """The ``ndae`` BSDF dict for one frame's maps."""
     import mitsuba as mi
 
-    tex = {
-        "diffuse": texture(maps["diffuse"], filter_type),
-        "specular": texture(maps["specular"], filter_type),
-        "alpha_u": texture(maps["roughness"][..., 0], filter_type),
-        "alpha_v": texture(maps["roughness"][..., 1], filter_type),
-        "normal": texture(maps["normal"], filter_type),
-    }
+    tex = {name: texture(a, filter_type) for name, a in plugin_textures(maps).items()}
     if uv_scale != 1.0:
         for t in tex.values():
             t["to_uv"] = mi.ScalarTransform4f().scale([uv_scale, uv_scale, 1.0])
@@ -64,7 +70,7 @@ def camera(res: int, spp: int) -> dict:
 
 
 def flash_scene(
-    maps: dict[str, np.ndarray],
+    maps: SvbrdfMaps,
     light: Light,
     intensity: float,
     res: int | None = None,
@@ -73,7 +79,7 @@ def flash_scene(
     """The flat sample under a flash at (x, y, 1); ``res`` defaults to the map size (one texel per pixel)."""
     import mitsuba as mi
 
-    res = res or maps["diffuse"].shape[0]
+    res = res or maps.size
     return {
         "type": "scene",
         "integrator": {"type": "direct"},
@@ -107,30 +113,24 @@ def tonemap(x: np.ndarray) -> np.ndarray:
     return np.asarray(renderer.tonemap(x))
 
 
-def blank_maps(size: int, diffuse: float = 0.0) -> dict[str, np.ndarray]:
-    """Placeholder maps of the right shapes, to build a scene whose textures :func:`set_textures` then replaces."""
-    return {
-        "diffuse": np.full((size, size, 3), diffuse, np.float32),
-        "specular": np.zeros((size, size, 3), np.float32),
-        "roughness": np.full((size, size, 2), 0.5, np.float32),
-        "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1)),
-    }
+def blank_maps(size: int, diffuse: float = 0.0) -> SvbrdfMaps:
+    """Placeholder maps of the right shapes (flat), to build a scene whose textures :func:`set_textures` then
+    replaces."""
+    return SvbrdfMaps(
+        np.full((size, size, 3), diffuse, np.float32),
+        np.zeros((size, size, 3), np.float32),
+        np.full((size, size, 2), 0.5, np.float32),
+        np.zeros((size, size), np.float32),
+    )
 
 
-def set_textures(params, prefix: str, maps: dict[str, np.ndarray]) -> None:
+def set_textures(params, prefix: str, maps: SvbrdfMaps) -> None:
     """Write one frame's maps into the ``ndae`` BSDF's textures at ``prefix`` of a traversed scene (rows flipped:
     Mitsuba's v runs up); the caller calls ``params.update()``."""
     import mitsuba as mi
 
-    channels = {
-        "diffuse": maps["diffuse"],
-        "specular": maps["specular"],
-        "alpha_u": maps["roughness"][..., 0:1],
-        "alpha_v": maps["roughness"][..., 1:2],
-        "normal": maps["normal"],
-    }
-    for name, a in channels.items():
-        params[f"{prefix}{name}.data"] = mi.TensorXf(np.ascontiguousarray(np.flipud(a.astype(np.float32))))
+    for name, a in plugin_textures(maps).items():
+        params[f"{prefix}{name}.data"] = mi.TensorXf(np.ascontiguousarray(np.flipud(a)))
 
 
 class FlashSequence:
@@ -147,12 +147,12 @@ class FlashSequence:
         self.scene = mi.load_dict(flash_scene(blank_maps(size), (0.0, 0.0), intensity, res, spp))
         self.params = mi.traverse(self.scene)
 
-    def render(self, maps: dict[str, np.ndarray], light: Light, seed: int = 0) -> np.ndarray:
+    def render(self, maps: SvbrdfMaps, light: Light, seed: int = 0) -> np.ndarray:
         """Linear RGB of one frame's maps under a flash at (x, y, 1)."""
         import mitsuba as mi
 
-        if maps["diffuse"].shape[0] != self.size:
-            raise ValueError(f"maps of size {maps['diffuse'].shape[0]} given to a {self.size}^2 flash scene")
+        if maps.size != self.size:
+            raise ValueError(f"maps of size {maps.size} given to a {self.size}^2 flash scene")
         set_textures(self.params, "sample.bsdf.", maps)
         self.params["flash.position"] = mi.ScalarPoint3f(float(light[0]), float(light[1]), 1.0)
         self.params.update()

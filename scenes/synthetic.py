@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ndae.renderer import SvbrdfMaps
 from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
 NOVEL = {k: LIGHTS[k] for k in NOVEL_LIGHTS}
@@ -44,7 +45,7 @@ def _smoothstep(x):
     return x * x * (3 - 2 * x)
 
 
-def rust(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
+def rust(size: int, t: float, seed: int = 0) -> SvbrdfMaps:
     spots = tileable_noise(size, 0.12, seed)
     grain = tileable_noise(size, 0.02, seed + 1)
     m = _smoothstep((spots + 0.15 * grain - (0.85 - 0.6 * t)) / 0.08)  # the threshold falls: spots appear, spread
@@ -56,7 +57,7 @@ def rust(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
     return _pack(diffuse, specular, rough, rough, height)
 
 
-def varnish(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
+def varnish(size: int, t: float, seed: int = 0) -> SvbrdfMaps:
     front = tileable_noise(size, 0.25, seed)
     x = np.arange(size) / size
     stripes = 0.5 + 0.5 * np.sin(2 * np.pi * (4 * x[None, :] + 0.6 * tileable_noise(size, 0.08, seed + 2)))
@@ -67,7 +68,7 @@ def varnish(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
     return _pack(wood, specular, rough, rough, 0.4 * stripes * (0.5 + 0.5 * dry))
 
 
-def patina(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
+def patina(size: int, t: float, seed: int = 0) -> SvbrdfMaps:
     patches = tileable_noise(size, 0.1, seed)
     streaks = tileable_noise(size, 0.01, seed + 3)
     m = _smoothstep((patches - (0.9 - 0.75 * t)) / 0.1)
@@ -79,13 +80,13 @@ def patina(size: int, t: float, seed: int = 0) -> dict[str, np.ndarray]:
     return _pack(diffuse, specular, au, av, 0.6 * m * patches)
 
 
-def _pack(diffuse, specular, au, av, height) -> dict[str, np.ndarray]:
-    return {
-        "diffuse": np.clip(diffuse, 0, 1).astype(np.float32),
-        "specular": np.clip(specular, 0, 1).astype(np.float32),
-        "roughness": np.clip(np.stack([au, av], -1), 1e-3, 1).astype(np.float32),
-        "height": height.astype(np.float32),
-    }
+def _pack(diffuse, specular, au, av, height) -> SvbrdfMaps:
+    return SvbrdfMaps(
+        np.clip(diffuse, 0, 1).astype(np.float32),
+        np.clip(specular, 0, 1).astype(np.float32),
+        np.clip(np.stack([au, av], -1), 1e-3, 1).astype(np.float32),
+        height.astype(np.float32),
+    )
 
 
 MATERIALS: dict[str, tuple[Callable, str]] = {
@@ -95,29 +96,21 @@ MATERIALS: dict[str, tuple[Callable, str]] = {
 }
 
 
-def material_maps(name: str, size: int, times: np.ndarray, seed: int = 0) -> list[dict[str, np.ndarray]]:
-    """The true maps (diffuse, specular, roughness, height, normal) of a material at times in [0, 1]."""
-    import jax.numpy as jnp
-
-    from ndae.renderer import height_to_normal
-
+def material_maps(name: str, size: int, times: np.ndarray, seed: int = 0) -> list[SvbrdfMaps]:
+    """The true maps of a material at times in [0, 1], one frame each."""
     if name not in MATERIALS:
         raise ValueError(f"unknown synthetic material '{name}' (have: {', '.join(MATERIALS)})")
-    out = []
-    for t in times:
-        m = MATERIALS[name][0](size, float(t), seed)
-        m["normal"] = np.asarray(height_to_normal(jnp.asarray(m["height"])))
-        out.append(m)
-    return out
+    return [MATERIALS[name][0](size, float(t), seed) for t in times]
 
 
-def render_jax(maps: dict[str, np.ndarray], light, intensity: float) -> np.ndarray:
+def render_jax(maps: SvbrdfMaps, light, intensity: float) -> np.ndarray:
+    """renderer/'s tone-mapped flash render of one frame's maps."""
     import jax.numpy as jnp
 
     from ndae import renderer
 
-    m = renderer.SvbrdfMaps(*(jnp.asarray(maps[k]) for k in ("diffuse", "specular", "roughness", "height")))
-    return np.asarray(renderer.render(m, renderer.frame_points(maps["diffuse"].shape[0]), light, intensity))
+    m = renderer.SvbrdfMaps(*(jnp.asarray(a) for a in maps))
+    return np.asarray(renderer.render(m, renderer.frame_points(maps.size), light, intensity))
 
 
 def write_dataset(

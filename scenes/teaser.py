@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ndae.renderer import SvbrdfMaps
+
 
 def parametric_mesh(fn, nu: int, nv: int, repeat: tuple[int, int]):
     """A trimesh.Trimesh of the surface fn(u, v) -> (..., 3) over [0, 1]^2, with UVs (scaled by ``repeat``) and
@@ -108,7 +110,7 @@ def soft_lights(key_origin, up, key_size: float) -> dict:
     }
 
 
-def teaser_scene(maps: dict[str, np.ndarray], res: tuple[int, int], spp: int, folder: Path) -> dict:
+def teaser_scene(maps: SvbrdfMaps, res: tuple[int, int], spp: int, folder: Path) -> dict:
     """The scene dict: meshes (PLY files written to ``folder``), a ground plane, a large soft area light, a dim
     sky, a camera looking slightly down, the path tracer."""
     import mitsuba as mi
@@ -150,7 +152,7 @@ class TeaserSequence:
         self.params = mi.traverse(self.scene)
         self.prefix = next(k for k in self.params.keys() if k.endswith("diffuse.data")).rsplit("diffuse.data", 1)[0]
 
-    def render(self, maps: dict[str, np.ndarray], seed: int = 0) -> np.ndarray:
+    def render(self, maps: SvbrdfMaps, seed: int = 0) -> np.ndarray:
         import mitsuba as mi
 
         from .flash import set_textures

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ndae.renderer import SvbrdfMaps
+
 
 class SceneError(ValueError):
     """A scene file, mesh or environment map that cannot be used; one line naming the file."""
@@ -172,7 +174,7 @@ class SceneSequence:
         sensor = scene.sensors()[0]
         self.res = tuple(int(v) for v in sensor.film().size())
 
-    def render(self, maps: dict[str, np.ndarray], seed: int = 0) -> np.ndarray:
+    def render(self, maps: SvbrdfMaps, seed: int = 0) -> np.ndarray:
         import mitsuba as mi
 
         from .flash import set_textures
@@ -193,7 +195,7 @@ def _ndae_prefixes(params) -> list[str]:
 def load_user_scene(
     path: str | Path,
     target: str,
-    first: dict[str, np.ndarray],
+    first: SvbrdfMaps,
     spp: int | None = None,
     res: tuple[int, int] | None = None,
     uv_scale: float = 1.0,
@@ -282,7 +284,7 @@ def load_mesh(path: str | Path):
 
 def mesh_scene(
     mesh,
-    first: dict[str, np.ndarray],
+    first: SvbrdfMaps,
     res: tuple[int, int],
     spp: int,
     folder: Path,
@@ -316,7 +318,7 @@ def mesh_scene(
 
 def load_mesh_scene(
     path: str | Path,
-    first: dict[str, np.ndarray],
+    first: SvbrdfMaps,
     res: tuple[int, int],
     spp: int,
     envmap: str | Path | None = None,

@@ -113,16 +113,11 @@ def real_config() -> dict:
     }
 
 
-def tiny_maps(size: int = 4) -> dict[str, np.ndarray]:
+def tiny_maps(size: int = 4):
+    from ndae.renderer import SvbrdfMaps
+
     rng = np.random.default_rng(0)
-    n = rng.standard_normal((size, size, 3))
-    return {
-        "diffuse": rng.random((size, size, 3)),
-        "specular": rng.random((size, size, 3)),
-        "roughness": rng.random((size, size, 2)),
-        "height": rng.random((size, size)),
-        "normal": n / np.linalg.norm(n, axis=-1, keepdims=True),
-    }
+    return SvbrdfMaps(*(rng.random((size, size, k), np.float32) for k in (3, 3, 2)), rng.random((size, size)))
 
 
 def real_export(folder: Path) -> dict:
@@ -369,7 +364,7 @@ def target_exr(fx: Fixtures) -> Callable:
         except ExportError as e:
             assert "\n" not in str(e)
             return
-        assert maps["diffuse"].ndim == 3 and maps["height"].ndim == 2
+        assert maps.diffuse.ndim == 3 and maps.height.ndim == 2
 
     return mutated_bytes(fx.exr), check
 

@@ -113,8 +113,8 @@ def test_synth_layout_and_ground_truth_consistency(tmp_path, capsys):
             png = np.asarray(Image.open(out / "relit" / light / f"frame_{i:04d}.png"), np.float32) / 255
             np.testing.assert_allclose(render_jax(maps, xy, INTENSITY), png, atol=1 / 255 + 1e-4)
     first, last = read_frame(out / "maps" / "frame_0000.exr"), read_frame(out / "maps" / "frame_0005.exr")
-    assert last["roughness"].mean() > first["roughness"].mean() + 0.05  # rust roughens the surface
-    assert last["diffuse"][..., 2].mean() < first["diffuse"][..., 2].mean() - 0.05  # and turns the blue paint brown
+    assert last.roughness.mean() > first.roughness.mean() + 0.05  # rust roughens the surface
+    assert last.diffuse[..., 2].mean() < first.diffuse[..., 2].mean() - 0.05  # and turns the blue paint brown
     assert main(["synth", "chrome", "--out", str(tmp_path / "x")]) == 2
 
 
@@ -123,13 +123,13 @@ def test_synthetic_processes_change_the_right_way(name):
     from ndae.scenes.synthetic import material_maps
 
     a, b = material_maps(name, 32, np.array([0.0, 1.0]))
-    assert b["specular"].mean() < a["specular"].mean() - 0.2  # highlights fade in both
+    assert b.specular.mean() < a.specular.mean() - 0.2  # highlights fade in both
     if name == "varnish":
-        assert b["roughness"].mean() > a["roughness"].mean() + 0.2
+        assert b.roughness.mean() > a.roughness.mean() + 0.2
     else:
-        assert a["roughness"][..., 0].mean() < 0.5 * a["roughness"][..., 1].mean()  # brushed: anisotropic
-        assert abs(b["roughness"][..., 0].mean() - b["roughness"][..., 1].mean()) < 0.05  # patina: isotropic
-        assert b["diffuse"][..., 1].mean() > a["diffuse"][..., 1].mean() + 0.2  # green
+        assert a.roughness[..., 0].mean() < 0.5 * a.roughness[..., 1].mean()  # brushed: anisotropic
+        assert abs(b.roughness[..., 0].mean() - b.roughness[..., 1].mean()) < 0.05  # patina: isotropic
+        assert b.diffuse[..., 1].mean() > a.diffuse[..., 1].mean() + 0.2  # green
 
 
 def test_framewise_baseline_and_evaluating_it_with_an_ode_run(trained_run, tmp_path):

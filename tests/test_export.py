@@ -44,7 +44,7 @@ def exported(svbrdf_run, tmp_path_factory):
 
 
 def test_exr_channels_sizes_ranges_and_manifest(exported, svbrdf_run, tmp_path):
-    from ndae.ode.sample import load_run, normals, sample_maps
+    from ndae.ode.sample import load_run, sample_maps
 
     m = json.loads((exported / "manifest.json").read_text())
     assert m["format_version"] == 1 and m["channels"] == list(CHANNELS) and m["size"] == 16
@@ -68,10 +68,9 @@ def test_exr_channels_sizes_ranges_and_manifest(exported, svbrdf_run, tmp_path):
     assert [fr["time"] for fr in m["frames"]] == pytest.approx(times)
     maps, _ = sample_maps(load_run(svbrdf_run), 16, np.asarray(times, np.float32), seed=2)
     back = read_frame(files[-1])
-    np.testing.assert_array_equal(back["diffuse"], maps.diffuse[-1])
-    np.testing.assert_array_equal(back["roughness"], maps.roughness[-1])
-    np.testing.assert_array_equal(back["height"], maps.height[-1])
-    np.testing.assert_array_equal(back["normal"], normals(maps)[-1])
+    for stored, sampled in zip(back, maps.frame(-1)):
+        np.testing.assert_array_equal(stored, sampled)
+    np.testing.assert_allclose(n, np.asarray(maps.frame(-1).normal()), atol=1e-6)  # the height's normal
     import png
 
     info = png.Reader(str(exported / "png" / "specular_0003.png")).read()[3]
@@ -87,9 +86,9 @@ def test_half_export_round_trips_within_half_precision(svbrdf_run, exported, tmp
     )
     assert _read_exr_independently(out / "frame_0001.exr")["diffuse.G"].dtype == np.float16
     full, half = read_frame(exported / "frame_0001.exr"), read_frame(out / "frame_0001.exr")
-    for k in full:
-        np.testing.assert_allclose(half[k], full[k], rtol=1e-3, atol=1e-3)
-        assert half[k].dtype == np.float32
+    for h, f in zip(half, full):
+        np.testing.assert_allclose(h, f, rtol=1e-3, atol=1e-3)
+        assert h.dtype == np.float32
 
 
 def test_export_errors(trained_run, exported, tmp_path, capsys):

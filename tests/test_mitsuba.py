@@ -10,7 +10,7 @@ mi = pytest.importorskip("mitsuba")
 import jax.numpy as jnp
 
 from ndae import renderer, scenes
-from ndae.scenes.flash import render_flash
+from ndae.scenes.flash import flash_scene, render_flash, texture
 from ndae.scenes.variants import pick_variant
 
 LIGHTS = [(0.0, 0.0), (0.0, 0.6), (-0.5, 0.0), (0.5, -0.5)]
@@ -28,31 +28,25 @@ def _random_maps(size, seed=0):
     """Random anisotropic maps with a bumpy height field (normals from renderer/)."""
     rng = np.random.default_rng(seed)
     height = rng.normal(0, 0.3, (size, size)).astype(np.float32)
-    return {
-        "diffuse": rng.uniform(0.05, 0.6, (size, size, 3)).astype(np.float32),
-        "specular": rng.uniform(0.1, 0.9, (size, size, 3)).astype(np.float32),
-        "roughness": np.stack([rng.uniform(0.08, 0.3, (size, size)), rng.uniform(0.4, 0.8, (size, size))], -1).astype(
-            np.float32
-        ),
-        "normal": np.asarray(renderer.height_to_normal(jnp.asarray(height))),
-    }
+    return renderer.SvbrdfMaps(
+        rng.uniform(0.05, 0.6, (size, size, 3)).astype(np.float32),
+        rng.uniform(0.1, 0.9, (size, size, 3)).astype(np.float32),
+        np.stack([rng.uniform(0.08, 0.3, (size, size)), rng.uniform(0.4, 0.8, (size, size))], -1).astype(np.float32),
+        height,
+    )
 
 
 def _reference(maps, light, offsets=((0.5, 0.5),)):
     """renderer/'s linear render, averaged over sub-pixel positions (pixel centre by default)."""
-    size = maps["diffuse"].shape[0]
-    m = renderer.SvbrdfMaps(
-        *(jnp.asarray(maps[k]) for k in ("diffuse", "specular", "roughness")), jnp.zeros((size, size))
-    )
+    size = maps.size
+    m = renderer.SvbrdfMaps(*(jnp.asarray(a) for a in maps))
     r, c = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
     out = 0.0
     for dy, dx in offsets:
         pts = renderer.pixel_points(
             size, jnp.asarray(r + dy - 0.5, jnp.float32), jnp.asarray(c + dx - 0.5, jnp.float32)
         )
-        out = out + np.asarray(
-            renderer.shade(m, jnp.asarray(maps["normal"]), pts, jnp.asarray(light, jnp.float32), INTENSITY)
-        )
+        out = out + np.asarray(renderer.shade(m, m.normal(), pts, jnp.asarray(light, jnp.float32), INTENSITY))
     return out / len(offsets)
 
 
@@ -113,10 +107,13 @@ def test_cross_check_fails_when_a_lobe_is_perturbed(variant, size):
     maps = _random_maps(size, seed=2)
     light = LIGHTS[2]
     ref = _reference(maps, light)
-    swapped = dict(maps, roughness=maps["roughness"][..., ::-1].copy())  # u and v exchanged
+    swapped = maps._replace(roughness=maps.roughness[..., ::-1].copy())  # u and v exchanged
     assert _rel(render_flash(swapped, light, INTENSITY, spp=0), ref).max() > 0.05
-    flipped = dict(maps, normal=maps["normal"] * np.array([1, -1, 1], np.float32))  # wrong normal-map y convention
-    assert _rel(render_flash(flipped, light, INTENSITY, spp=0), ref).max() > 0.05
+    scene = flash_scene(maps, light, INTENSITY, spp=0)  # the normal map with the wrong y convention
+    scene["sample"]["bsdf"]["normal"] = texture(np.asarray(maps.normal()) * np.array([1, -1, 1], np.float32))
+    scenes.bsdf.register()
+    flipped = np.asarray(mi.render(mi.load_dict(scene)), np.float32)[..., :3]
+    assert _rel(flipped, ref).max() > 0.05
     # (Fresnel is invisible here: camera and flash both at z = 1 keep the half-angle small; see the next test)
 
 

@@ -245,7 +245,7 @@ def test_transfer_command_svbrdf_replaces_the_diffuse_albedo(svbrdf_run, tmp_pat
     for f in manifest["frames"]:
         maps = read_frame(t / "export" / f["file"])
         stored = np.asarray(Image.open(tmp_path / "gold.png"), np.float64) / 255  # the 8-bit picture
-        np.testing.assert_allclose(maps["diffuse"], stored**2.2, atol=1e-4)
+        np.testing.assert_allclose(maps.diffuse, stored**2.2, atol=1e-4)
     info = json.loads((t / "transfer.json").read_text())
     assert "diffuse albedo" in info["replaced"]
 

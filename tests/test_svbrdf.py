@@ -146,7 +146,7 @@ def test_sample_writes_maps_and_centre_renders_and_relight_matches(svbrdf_run, t
 
 
 def test_sampled_maps_stay_in_range(svbrdf_run):
-    from ndae.ode.sample import load_run, normals, sample_maps
+    from ndae.ode.sample import load_run, sample_maps
 
     loaded = load_run(svbrdf_run)
     maps, steps = sample_maps(loaded, 24 if loaded.config.unet.multiple <= 8 else 32, np.linspace(0, 10, 4), seed=0)
@@ -154,7 +154,7 @@ def test_sampled_maps_stay_in_range(svbrdf_run):
     for a in (maps.diffuse, maps.specular):
         assert a.min() >= 0.0 and a.max() <= 1.0
     assert maps.roughness.min() >= renderer.ALPHA_MIN and maps.roughness.max() <= 1.0
-    np.testing.assert_allclose(np.linalg.norm(normals(maps), axis=-1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(maps.normal(), axis=-1), 1.0, atol=1e-5)
 
 
 def test_relight_errors(trained_run, svbrdf_run, tmp_path, capsys):

@@ -12,6 +12,7 @@ import pytest
 from ndae.export.exr import frame_name, read_frame, write_frame, write_manifest
 from ndae.pipeline.cli import main
 from ndae.pipeline.svbrdf import frame_schedule
+from ndae.renderer import SvbrdfMaps
 
 mi = pytest.importorskip("mitsuba")
 
@@ -35,14 +36,13 @@ SCENE = """<scene version="3.0.0">
 """
 
 
-def coloured_maps(size: int, rgb) -> dict[str, np.ndarray]:
-    return {
-        "diffuse": np.broadcast_to(np.asarray(rgb, np.float32), (size, size, 3)).copy(),
-        "specular": np.full((size, size, 3), 0.02, np.float32),
-        "roughness": np.full((size, size, 2), 0.6, np.float32),
-        "height": np.zeros((size, size), np.float32),
-        "normal": np.tile(np.array([0, 0, 1], np.float32), (size, size, 1)),
-    }
+def coloured_maps(size: int, rgb) -> SvbrdfMaps:
+    return SvbrdfMaps(
+        np.broadcast_to(np.asarray(rgb, np.float32), (size, size, 3)).copy(),
+        np.full((size, size, 3), 0.02, np.float32),
+        np.full((size, size, 2), 0.6, np.float32),
+        np.zeros((size, size), np.float32),
+    )
 
 
 @pytest.fixture(scope="module")

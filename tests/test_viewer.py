@@ -31,32 +31,30 @@ LIGHTS = [(0.0, 0.0), (0.0, 0.6), (0.5, -0.5)]
 SIGINT_DEFAULT = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)"
 
 
-def designed_maps(size: int, t: float) -> dict[str, np.ndarray]:
+def designed_maps(size: int, t: float) -> renderer.SvbrdfMaps:
     """Strongly anisotropic, bumpy, periodic maps (a wrong roughness axis, normal sign or border rule shows)."""
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32) / size
     height = 1.5 * np.sin(2 * np.pi * (2 * xx + yy)) + 0.8 * np.cos(2 * np.pi * 3 * yy)
     diffuse = np.stack([0.25 + 0.3 * t + 0.1 * np.sin(2 * np.pi * xx), 0.2 + 0.0 * xx, 0.15 + 0.1 * yy], -1)
     specular = np.full((size, size, 3), 0.35, np.float32)
     roughness = np.stack([np.full_like(xx, 0.06), np.full_like(xx, 0.45 - 0.2 * t)], -1)
-    maps = {"diffuse": diffuse, "specular": specular, "roughness": roughness, "height": height}
-    maps["normal"] = np.asarray(renderer.height_to_normal(jnp.asarray(height)))
-    return {k: np.asarray(v, np.float32) for k, v in maps.items()}
+    return renderer.SvbrdfMaps(diffuse, specular, roughness, height).numpy()
 
 
-def write_export(folder: Path, frames: list[dict], intensity: float = 1.3) -> Path:
+def write_export(folder: Path, frames: list[renderer.SvbrdfMaps], intensity: float = 1.3) -> Path:
     folder.mkdir(parents=True)
     entries = []
     for i, m in enumerate(frames):
         write_frame(folder / frame_name(i), m)
         entries.append({"file": frame_name(i), "time": float(i), "height_range": [0.0, 1.0]})
-    write_manifest(folder, {"size": frames[0]["height"].shape[0], "frames": entries, "light_intensity": intensity})
+    write_manifest(folder, {"size": frames[0].size, "frames": entries, "light_intensity": intensity})
     return folder
 
 
-def reference(maps: dict, light, intensity: float) -> np.ndarray:
+def reference(maps: renderer.SvbrdfMaps, light, intensity: float) -> np.ndarray:
     """renderer/'s render of the maps, quantised to 8 bits as the canvas is."""
-    m = renderer.SvbrdfMaps(*(jnp.asarray(maps[k]) for k in ("diffuse", "specular", "roughness", "height")))
-    img = np.asarray(renderer.render(m, renderer.frame_points(maps["height"].shape[0]), jnp.asarray(light), intensity))
+    m = renderer.SvbrdfMaps(*(jnp.asarray(a) for a in maps))
+    img = np.asarray(renderer.render(m, renderer.frame_points(maps.size), jnp.asarray(light), intensity))
     return np.round(np.clip(img, 0, 1) * 255) / 255
 
 
@@ -121,10 +119,10 @@ def test_view_folder_layout_and_blob(run_export):
     a = blob[: 64 * 64 * 4].reshape(64, 64, 4)
     b = blob[64 * 64 * 4 : 64 * 64 * 8].reshape(64, 64, 4)
     c = blob[64 * 64 * 8 :].reshape(64, 64)
-    np.testing.assert_allclose(a[..., :3], maps["diffuse"], atol=1e-3)
-    np.testing.assert_allclose(a[..., 3], maps["height"], rtol=1e-3, atol=1e-4)
-    np.testing.assert_allclose(b[..., :3], maps["specular"], atol=1e-3)
-    np.testing.assert_allclose(np.stack([b[..., 3], c], -1), maps["roughness"], rtol=1e-3)
+    np.testing.assert_allclose(a[..., :3], maps.diffuse, atol=1e-3)
+    np.testing.assert_allclose(a[..., 3], maps.height, rtol=1e-3, atol=1e-4)
+    np.testing.assert_allclose(b[..., :3], maps.specular, atol=1e-3)
+    np.testing.assert_allclose(np.stack([b[..., 3], c], -1), maps.roughness, rtol=1e-3)
     # nothing in the page is fetched from outside the folder
     page = (view / "index.html").read_text() + (view / "view.js").read_text()
     assert not re.search(r"https?://", page)
@@ -262,7 +260,7 @@ def test_time_slider_changes_the_image_and_tiling_has_no_seam(chromium, designed
     assert page.page.locator("#time-label").inner_text().startswith("t = 1.000")
     # 2 x 2 tiling: the tiled normal map is the height's circular central differences everywhere, the border too
     maps = designed_maps(64, 1.0)
-    h = maps["height"]
+    h = maps.height
     dx = (np.roll(h, -1, 1) - np.roll(h, 1, 1)) * 0.5
     dy = (np.roll(h, 1, 0) - np.roll(h, -1, 0)) * 0.5
     n = np.stack([-dx, -dy, np.ones_like(h)], -1)

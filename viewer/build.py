@@ -17,6 +17,7 @@ from jaxtyping import Float
 
 from ndae import renderer
 from ndae.export.exr import ExportError
+from ndae.renderer import SvbrdfMaps
 
 FORMAT = "ndae-view"
 FORMAT_VERSION = 1
@@ -35,18 +36,13 @@ def blob_name(i: int) -> str:
     return f"maps/frame_{i:04d}.bin"
 
 
-def map_blob(maps: dict[str, np.ndarray]) -> bytes:
-    """One frame's maps (as ``export.exr.read_frame`` returns them) as the float16 blob the page uploads."""
+def map_blob(maps: SvbrdfMaps) -> bytes:
+    """One frame's maps as the float16 blob the page uploads."""
     plane = {
-        "diffuse.R": maps["diffuse"][..., 0],
-        "diffuse.G": maps["diffuse"][..., 1],
-        "diffuse.B": maps["diffuse"][..., 2],
-        "specular.R": maps["specular"][..., 0],
-        "specular.G": maps["specular"][..., 1],
-        "specular.B": maps["specular"][..., 2],
-        "roughness.u": maps["roughness"][..., 0],
-        "roughness.v": maps["roughness"][..., 1],
-        "height.Y": maps["height"],
+        **{f"diffuse.{c}": maps.diffuse[..., k] for k, c in enumerate("RGB")},
+        **{f"specular.{c}": maps.specular[..., k] for k, c in enumerate("RGB")},
+        **{f"roughness.{c}": maps.roughness[..., k] for k, c in enumerate("uv")},
+        "height.Y": maps.height,
     }
     parts = [np.stack([plane[c] for c in channels], axis=-1).astype("<f2") for channels in TEXTURES]
     if not all(np.isfinite(p).all() for p in parts):
@@ -77,10 +73,10 @@ def build_svbrdf(export: Path, manifest: dict, out, title: str, frames: int | No
     def blob_of(src: Path) -> tuple[bytes, np.ndarray]:
         maps = read_frame(src)
         s = manifest["size"]
-        if maps["height"].shape != (s, s):
-            raise ExportError(f"{src}: {maps['height'].shape[1]}x{maps['height'].shape[0]} maps, the manifest says {s}")
+        if maps.height.shape != (s, s):
+            raise ExportError(f"{src}: {maps.height.shape[1]}x{maps.height.shape[0]} maps, the manifest says {s}")
         try:
-            return map_blob(maps), maps["height"]
+            return map_blob(maps), maps.height
         except ValueError as e:
             raise ExportError(f"{src}: {e}") from None
 
