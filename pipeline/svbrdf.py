@@ -261,41 +261,8 @@ def cmd_render(a) -> dict:
         )
     folder, manifest = _frames_of(Path(a.source), a)
     picks = frame_schedule([f["time"] for f in manifest["frames"]], a.frames, loop=a.loop)
-    size = manifest["size"]
     frames = {int(i): read_frame(folder / manifest["frames"][i]["file"]) for i in np.unique(picks)}  # damaged: now
-    if scene_file is not None or a.mesh:
-        from ndae.scenes.teaser import srgb
-        from ndae.scenes.user import load_mesh_scene, load_user_scene
-
-        first = frames[int(picks[0])]
-        if a.mesh:
-            res = _parse_res(a.res, (160, 160) if scalar else (320, 320))
-            spp = a.spp or (4 if scalar else 32)
-            scene = load_mesh_scene(a.mesh, first, res, spp, envmap=a.envmap, uv_scale=a.uv_scale)
-        else:
-            res = _parse_res(a.res, None)
-            scene = load_user_scene(scene_file, a.bsdf, first, spp=a.spp, res=res, uv_scale=a.uv_scale)
-            res, spp = scene.res, a.spp or "the scene's"
-        encode = srgb
-        render = lambda maps, i: scene.render(maps, seed=i)
-    elif a.scene == "teaser":
-        from ndae.scenes.teaser import TeaserSequence, srgb
-
-        res = _parse_res(a.res, (160, 90) if scalar else (384, 216))
-        spp = a.spp or (4 if scalar else 32)
-        scene, encode = TeaserSequence(size, res, spp), srgb
-        render = lambda maps, i: scene.render(maps, seed=i)
-    else:
-        from ndae.renderer.geometry import parse_light
-        from ndae.scenes.flash import FlashSequence, tonemap
-
-        res = _parse_res(a.res, (size, size))
-        if res[0] != res[1]:
-            raise ValueError(f"--res {a.res}: the flash scene is square (the capture camera), e.g. {res[0]}x{res[0]}")
-        spp = a.spp or (4 if scalar else 16)
-        _, light = parse_light(a.light)
-        scene, encode = FlashSequence(size, manifest["light_intensity"], res=res[0], spp=spp), tonemap
-        render = lambda maps, i: scene.render(maps, light, seed=i)
+    render, encode, res, spp = _scene_for(a, scene_file, frames[int(picks[0])], manifest, scalar)
     what = Path(a.mesh).name if a.mesh else Path(a.scene).name
     tic = time.perf_counter()
     rendered = {}  # each sequence frame once (a loop or a slowed-down clip shows some twice), seeded by its index
@@ -339,3 +306,39 @@ def cmd_render(a) -> dict:
         f"{info['seconds_per_frame']:.2f} s/frame -> {out} (+ .gif, _triptych.png)"
     )
     return info
+
+
+def _scene_for(a, scene_file, first, manifest: dict, scalar: bool):
+    """The scene ``ndae render`` asked for (a user scene file, a mesh, the teaser or the flat flash sample), built
+    once around the first frame's maps: (render(maps, seed), encode to display values, res, spp)."""
+    size = manifest["size"]
+    if scene_file is not None or a.mesh:
+        from ndae.scenes.teaser import srgb
+        from ndae.scenes.user import load_mesh_scene, load_user_scene
+
+        if a.mesh:
+            res = _parse_res(a.res, (160, 160) if scalar else (320, 320))
+            spp = a.spp or (4 if scalar else 32)
+            scene = load_mesh_scene(a.mesh, first, res, spp, envmap=a.envmap, uv_scale=a.uv_scale)
+        else:
+            res = _parse_res(a.res, None)
+            scene = load_user_scene(scene_file, a.bsdf, first, spp=a.spp, res=res, uv_scale=a.uv_scale)
+            res, spp = scene.res, a.spp or "the scene's"
+        return (lambda maps, i: scene.render(maps, seed=i)), srgb, res, spp
+    if a.scene == "teaser":
+        from ndae.scenes.teaser import TeaserSequence, srgb
+
+        res = _parse_res(a.res, (160, 90) if scalar else (384, 216))
+        spp = a.spp or (4 if scalar else 32)
+        scene = TeaserSequence(size, res, spp)
+        return (lambda maps, i: scene.render(maps, seed=i)), srgb, res, spp
+    from ndae.renderer.geometry import parse_light
+    from ndae.scenes.flash import FlashSequence, tonemap
+
+    res = _parse_res(a.res, (size, size))
+    if res[0] != res[1]:
+        raise ValueError(f"--res {a.res}: the flash scene is square (the capture camera), e.g. {res[0]}x{res[0]}")
+    spp = a.spp or (4 if scalar else 16)
+    _, light = parse_light(a.light)
+    scene = FlashSequence(size, manifest["light_intensity"], res=res[0], spp=spp)
+    return (lambda maps, i: scene.render(maps, light, seed=i)), tonemap, res, spp
