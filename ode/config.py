@@ -203,6 +203,11 @@ class TrainConfig:
         )
 
 
+def preset_order(kind: str, name: str) -> int:
+    """The model order of a preset (1 where the kind has no such preset: ``preset`` then says so)."""
+    return _PRESETS[(kind, name)].order if (kind, name) in _PRESETS else 1
+
+
 def preset(kind: str, name: str) -> TrainConfig:
     if (kind, name) not in _PRESETS:
         raise ValueError(f"no preset '{name}' for kind '{kind}' (have: {sorted({n for _, n in _PRESETS})})")
@@ -256,6 +261,18 @@ _RGB_LONG = dataclasses.replace(
     checkpoint_every=50,
 )
 
+# direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time
+# straight to the state; no ODE, so no warm-up frames and no transfer) on the quick recipe. An iteration is one
+# network pass instead of a solve (about 0.03 s at 32^2 on 2 cores against 0.26 s), so it trains three times as
+# many iterations in a quarter of the time (README, "Presets").
+_RGB_DIRECT = dataclasses.replace(
+    _RGB_QUICK,
+    preset="direct",
+    order=0,
+    phases=(PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3)),
+    checkpoint_every=200,
+)
+
 # svBRDF (docs/method.md): 256^2 flash-lit frames, ODE at 128^2 crops, 20k init iterations (R = 2) then 40k local-crop
 # iterations (R = 6) with a fresh optimiser state; 2 levels 64/128, no attention; 9 map + 9 free channels.
 _SVBRDF_PAPER = TrainConfig(
@@ -298,6 +315,18 @@ _SVBRDF_QUICK = dataclasses.replace(
     noise_std=0.5,
 )
 
+# direct: the zeroth-order model on the quick recipe, the local loss from the first iteration. The init loss (renders
+# of shuffled pixels against shuffled target pixels) is minimised by maps that are the same everywhere; an ODE
+# keeps its noise through it, but a direct map can settle there and never leave (honeycomb_melting: one constant
+# frame at every time, even after 5,400 iterations).
+_SVBRDF_DIRECT = dataclasses.replace(
+    _SVBRDF_QUICK,
+    preset="direct",
+    order=0,
+    phases=(PhaseConfig("local", 5400, 6, lr=5e-4),),
+    checkpoint_every=200,
+)
+
 
 def configured(
     kind: str,
@@ -308,7 +337,7 @@ def configured(
     features: str | None = None,
     brdf: str | None = None,
     iters: int | None = None,
-    order: int = 1,
+    order: int | None = None,
     keyframes: int = 0,
     until: float = 1.0,
 ) -> TrainConfig:
@@ -316,7 +345,8 @@ def configured(
     the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model, iteration count, model
     order and the training frames (key frames, the part of the time range)."""
     cfg = preset(kind, name)
-    changes: dict[str, Any] = {"seed": seed, "order": order, "keyframes": keyframes, "until": until}
+    changes: dict[str, Any] = {"seed": seed, "order": cfg.order if order is None else order}
+    changes.update(keyframes=keyframes, until=until)
     if features:
         changes["features"] = features
     cfg = dataclasses.replace(cfg, **changes)
@@ -344,6 +374,9 @@ _PRESETS = {
     ("rgb", "paper"): _RGB_PAPER,
     ("rgb", "quick"): _RGB_QUICK,
     ("rgb", "long"): _RGB_LONG,
+    ("rgb", "direct"): _RGB_DIRECT,
     ("svbrdf", "paper"): _SVBRDF_PAPER,
     ("svbrdf", "quick"): _SVBRDF_QUICK,
+    ("svbrdf", "direct"): _SVBRDF_DIRECT,
 }
+PRESET_NAMES = sorted({name for _, name in _PRESETS}, key=["quick", "direct", "long", "paper"].index)

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from ndae.ode.config import PRESET_NAMES
 from ndae.renderer.geometry import NOVEL_LIGHTS
 
 from .commands import sample_args, sample_run, write_relit
@@ -135,9 +136,10 @@ def _add_train(sub, shared) -> None:
     t.add_argument("--out", required=True, help="run folder (config.json, checkpoint.ndae, log.jsonl, previews/)")
     t.add_argument(
         "--preset",
-        choices=["quick", "long", "paper"],
+        choices=PRESET_NAMES,
         default="quick",
-        help="quick: ~10 min on 2 CPU cores; long: ~1 hour on 2 cores at 64^2 (RGB); paper: the paper's, for a GPU",
+        help="quick: ~10 min on 2 CPU cores; long: ~1 hour on 2 cores at 64^2 (RGB); direct: the zeroth-order model "
+        "(no ODE: no warm-up frames, no transfer), ~3-5 min on 2 cores; paper: the paper's, for a GPU",
     )
     t.add_argument(
         "--iters",
@@ -156,8 +158,8 @@ def _add_train(sub, shared) -> None:
         "--order",
         type=int,
         choices=[0, 1],
-        default=1,
-        help="1: the appearance ODE (default); 0: the same network maps noise and time straight to the appearance",
+        help="1: the appearance ODE (every preset's but direct); 0: the same network maps noise and time straight to "
+        "the appearance",
     )
     t.add_argument(
         "--keyframes",
@@ -345,7 +347,7 @@ def _add_batch(sub, shared) -> None:
         default="auto",
         help="for exemplars without their own (auto: the manifest must say; a folder cannot)",
     )
-    bt.add_argument("--preset", choices=["quick", "long", "paper"], default="quick")
+    bt.add_argument("--preset", choices=PRESET_NAMES, default="quick")
     bt.add_argument(
         "--address", default="local", help="local (start Ray here), auto (the running cluster) or HOST:PORT"
     )
@@ -380,10 +382,11 @@ def _add_demo(sub, shared) -> None:
 
 def cmd_train(a) -> dict:
     from ndae.ode.checkpoint import check_resumable
-    from ndae.ode.config import configured
+    from ndae.ode.config import configured, preset_order
     from ndae.ode.train import train
 
-    identity = dict(order=a.order, keyframes=a.keyframes, until=a.until)
+    identity = dict(order=preset_order(a.kind, a.preset) if a.order is None else a.order)
+    identity.update(keyframes=a.keyframes, until=a.until)
     if a.resume and (Path(a.out) / "config.json").exists():  # another kind of run fails before the preset is built
         check_resumable(Path(a.out), argparse.Namespace(kind=a.kind, **identity))
     cfg = configured(

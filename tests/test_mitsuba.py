@@ -9,7 +9,8 @@ import pytest
 mi = pytest.importorskip("mitsuba")
 import jax.numpy as jnp
 
-from ndae import renderer, scenes
+from ndae import renderer
+from ndae.scenes import bsdf as plugin
 from ndae.scenes.flash import flash_scene, render_flash, texture
 from ndae.scenes.variants import pick_variant
 
@@ -111,7 +112,7 @@ def test_cross_check_fails_when_a_lobe_is_perturbed(variant, size):
     assert _rel(render_flash(swapped, light, INTENSITY, spp=0), ref).max() > 0.05
     scene = flash_scene(maps, light, INTENSITY, spp=0)  # the normal map with the wrong y convention
     scene["sample"]["bsdf"]["normal"] = texture(np.asarray(maps.normal()) * np.array([1, -1, 1], np.float32))
-    scenes.bsdf.register()
+    plugin.register()
     flipped = np.asarray(mi.render(mi.load_dict(scene)), np.float32)[..., :3]
     assert _rel(flipped, ref).max() > 0.05
     # (Fresnel is invisible here: camera and flash both at z = 1 keep the half-angle small; see the next test)
@@ -119,7 +120,7 @@ def test_cross_check_fails_when_a_lobe_is_perturbed(variant, size):
 
 def _plugin_eval(params, wi, wo):
     """The plugin's eval() (BRDF x cos(wo)) for arrays of local directions, in the current variant."""
-    scenes.bsdf.register()
+    plugin.register()
     bsdf = mi.load_dict({"type": "ndae", **params})
     ctx = mi.BSDFContext()
     if mi.variant().startswith("scalar"):
@@ -194,7 +195,7 @@ def _chi2(name, params, wi):
 @pytest.mark.parametrize("wi", [(0, 0, 1), (0.5, 0.2, 0.84), (-0.7, 0.3, 0.45)])
 def test_sampling_passes_mitsubas_chi2_test(alpha, wi):
     _variant_or_skip("llvm_ad_rgb")
-    scenes.bsdf.register()
+    plugin.register()
     params = {
         "diffuse": {"type": "rgb", "value": [0.3, 0.25, 0.2]},
         "specular": {"type": "rgb", "value": [0.6, 0.6, 0.6]},
@@ -206,7 +207,7 @@ def test_sampling_passes_mitsubas_chi2_test(alpha, wi):
 
 def test_sampling_with_a_mapped_normal_passes_chi2():
     _variant_or_skip("llvm_ad_rgb")
-    scenes.bsdf.register()
+    plugin.register()
     n = np.array([0.3, -0.2, 0.93]) / np.linalg.norm([0.3, -0.2, 0.93])
     params = {
         "diffuse": {"type": "rgb", "value": [0.4, 0.4, 0.4]},
@@ -223,21 +224,20 @@ def test_chi2_rejects_a_wrong_pdf(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the failing test writes its dump here, not into the working tree
     import drjit as dr
 
-    base = scenes.bsdf._make_class()
+    right = plugin.mixture_pdf
 
-    class WrongPdf(base):
-        def _pdf(self, wi_m, wo_m, kd, ks, au, av):  # the diffuse lobe's density without its cosine
-            p = base._pdf(self, wi_m, wo_m, kd, ks, au, av)
-            return p + 0.5 * (dr.maximum(wo_m.z, 0.0) - dr.square(dr.maximum(wo_m.z, 0.0))) / dr.pi
+    def wrong(wi_m, wo_m, *params):  # the diffuse lobe's density without its cosine
+        p = right(wi_m, wo_m, *params)
+        return p + 0.5 * (dr.maximum(wo_m.z, 0.0) - dr.square(dr.maximum(wo_m.z, 0.0))) / dr.pi
 
-    mi.register_bsdf("ndae_wrong_pdf", lambda props: WrongPdf(props))
+    monkeypatch.setattr(plugin, "mixture_pdf", wrong)  # what the plugin's pdf() and sample() call
     params = {
         "diffuse": {"type": "rgb", "value": [0.5, 0.5, 0.5]},
         "specular": {"type": "rgb", "value": [0.2, 0.2, 0.2]},
         "alpha_u": 0.3,
         "alpha_v": 0.3,
     }
-    assert not _chi2("ndae_wrong_pdf", params, (0, 0, 1))
+    assert not _chi2("ndae", params, (0, 0, 1))
     assert "pdf" in (tmp_path / "chi2_data.py").read_text()  # the dump landed in the temporary folder
 
 

@@ -85,6 +85,24 @@ def test_zeroth_order_run_trains_samples_and_refuses_what_it_cannot_do(zeroth_ru
     assert code == 2 and len(err) == 1 and "order 0, not 1" in err[0] and "--order 0" in err[0], err
 
 
+def test_direct_preset_is_the_zeroth_order_model_and_resumes_as_one(spots_gif, tmp_path, capsys):
+    from ndae.ode.config import configured
+
+    rgb, svbrdf = configured("rgb", "direct"), configured("svbrdf", "direct")
+    assert rgb.order == svbrdf.order == 0 and rgb.iters == svbrdf.iters == 5400
+    assert [p.loss for p in svbrdf.phases] == ["local"]  # no init phase: a direct map can settle on flat maps there
+    assert configured("rgb", "direct", order=1).order == 1 and configured("rgb", "quick").order == 1
+    run = tmp_path / "run"
+    args = ["train", spots_gif, "--out", run, "--preset", "direct", "--size", "16", "--iters", "6"]
+    assert _cli(capsys, *args)[0] == 0
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["preset"] == "direct" and cfg["order"] == 0 and len(cfg["phases"]) == 2
+    assert _cli(capsys, *args[:-1], "8", "--resume")[0] == 0  # the preset's order, without --order
+    assert len((run / "log.jsonl").read_text().splitlines()) == 8
+    code, _, err = _cli(capsys, "train", spots_gif, "--out", run, "--resume", "--iters", "10")  # quick: order 1
+    assert code == 2 and len(err) == 1 and "order 0, not 1" in err[0], err
+
+
 def test_zeroth_order_key_frame_run_resumes_exactly(spots_gif, tmp_path):
     """The online state of a zeroth-order run is its noise, and a key-frame cycle is shorter than R: an interrupted
     run resumed from its checkpoint still equals an uninterrupted one."""
