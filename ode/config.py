@@ -315,15 +315,16 @@ _SVBRDF_QUICK = dataclasses.replace(
     noise_std=0.5,
 )
 
-# direct: the zeroth-order model on the quick recipe, the local loss from the first iteration. The init loss (renders
-# of shuffled pixels against shuffled target pixels) is minimised by maps that are the same everywhere; an ODE
-# keeps its noise through it, but a direct map can settle there and never leave (honeycomb_melting: one constant
-# frame at every time, even after 5,400 iterations).
+# direct: the zeroth-order model on the quick recipe with a short init phase. The init loss (renders of shuffled
+# pixels against shuffled target pixels) is minimised by maps that are the same everywhere; an ODE keeps its noise
+# through it, but a direct map can settle there and never leave (honeycomb_melting after the quick preset's 400
+# init iterations, scaled to 1,200: one constant frame at every time). 120 iterations give the average look without
+# that (README, "The direct preset").
 _SVBRDF_DIRECT = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="direct",
     order=0,
-    phases=(PhaseConfig("local", 5400, 6, lr=5e-4),),
+    phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 5280, 6, fresh_optimizer=True, lr=5e-4)),
     checkpoint_every=200,
 )
 
