@@ -263,8 +263,8 @@ _RGB_LONG = dataclasses.replace(
 
 # direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time
 # straight to the state; no ODE, so no warm-up frames and no transfer) on the quick recipe. An iteration is one
-# network pass instead of a solve (about 0.03 s at 32^2 on 2 cores against 0.26 s), so it trains three times as
-# many iterations in a quarter of the time (README, "Presets").
+# network pass instead of a solve (0.023 s at 32^2 on 2 cores against 0.26 s), so it trains three times as
+# many iterations in a quarter of the time (README, "The direct preset").
 _RGB_DIRECT = dataclasses.replace(
     _RGB_QUICK,
     preset="direct",
