@@ -380,4 +380,6 @@ _PRESETS = {
     ("svbrdf", "quick"): _SVBRDF_QUICK,
     ("svbrdf", "direct"): _SVBRDF_DIRECT,
 }
-PRESET_NAMES = sorted({name for _, name in _PRESETS}, key=["quick", "direct", "long", "paper"].index)
+
+_LISTED = ("quick", "direct", "long", "paper")  # the command line's order; any other preset name follows
+PRESET_NAMES = [*_LISTED, *sorted({name for _, name in _PRESETS} - set(_LISTED))]
