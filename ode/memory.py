@@ -57,7 +57,7 @@ def train_bytes(cfg, size: int | None = None) -> float:
     variant = VARIANTS[cfg.kind]
     ode = variant.ode_size(variant.with_size(cfg, size))
     channels = sum(cfg.unet.widths) + cfg.unet.channels
-    loss_pixels = ode * ode * (cfg.crops if variant.has_maps else 1)  # svBRDF: every crop's render and features
+    loss_pixels = ode * ode * variant.renders_per_loss(cfg)
     frames = cfg.frames * size * size * 3 * 4 * 2  # the resized stack and its float64 decode
     return RUNTIME + MARGIN * (ode * ode * channels * PER_CHANNEL_PIXEL + loss_pixels * PER_LOSS_PIXEL + frames)
 

@@ -73,6 +73,11 @@ class Variant(eqx.Module):
         """The config at another frame size (what ``--size`` means for this variant)."""
         return dataclasses.replace(cfg, size=size)
 
+    @classmethod
+    def renders_per_loss(cls, cfg) -> int:
+        """How many ODE-sized renders (and their features) one loss evaluation holds (the memory guard's count)."""
+        return 1
+
     @abstractmethod
     def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]: ...
 
@@ -200,6 +205,11 @@ class SVBRDFVariant(Variant):
     def ode_size(cls, cfg) -> int:
         """The crop's size: the ODE runs on crops of the frame."""
         return cfg.crop
+
+    @classmethod
+    def renders_per_loss(cls, cfg) -> int:
+        """Every crop (local loss) or pixel shuffle (init loss) of an iteration."""
+        return cfg.crops
 
     @classmethod
     def with_size(cls, cfg, size: int):

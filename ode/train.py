@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jaxtyping import PRNGKeyArray
 
 from . import __version__
 from .checkpoint import (
@@ -234,8 +235,8 @@ class _Loop:
     inference: Callable
     supervision: Supervision
     frames: np.ndarray  # numpy: indexing a device array with a new Python int would compile each time
-    ode_size: int
     bounds: np.ndarray  # the first iteration of each phase, and the total
+    key: PRNGKeyArray  # iteration i draws from fold_in(key, i)
 
     def enter_phase(self, p: _Progress, i: int) -> tuple[Any, int]:
         """The phase of iteration ``i`` and the iteration's index in it; at a phase's first iteration, its own
@@ -256,9 +257,9 @@ class _Loop:
         phase, local = self.enter_phase(p, i)
         refresh = self.supervision.refresh(phase.refresh)
         k = local % refresh
-        nkey, tkey, lkey = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i), 3)
+        nkey, tkey, lkey = jax.random.split(jax.random.fold_in(self.key, i), 3)
         if k == 0:
-            p.z, p.t0 = self.variant.noise(nkey, self.ode_size, cfg.unet.channels), cfg.t_warmup
+            p.z, p.t0 = self.variant.noise(nkey, self.variant.ode_size(cfg), cfg.unet.channels), cfg.t_warmup
         t1, j = self.supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
         tic = time.perf_counter()
         t0, target = jnp.float32(p.t0), self.frames[j]
@@ -351,8 +352,8 @@ def train(
             make_inference(cfg, dynamics, exemplar),
             Supervision(exemplar, sparse=cfg.keyframes > 0),
             exemplar.frames,
-            like["z"].shape[0],
             np.cumsum([0] + [p.iters for p in cfg.phases]),
+            jax.random.PRNGKey(cfg.seed),
         )
         end = cfg.iters if stop_after is None else min(cfg.iters, stop_after)
         started = time.perf_counter()
