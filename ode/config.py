@@ -97,6 +97,7 @@ class TrainConfig:
     features: str = "auto"  # "auto" (VGG-19 if its file is there, else the fallback) | "vgg19" | "random" | "pca"
     fallback_features: str = "random"  # "random" | "pca" (ode.features.exemplar_pca): what "auto" uses without VGG-19
     seed: int = 0
+    warmup: str = "solve"  # how z(t_S) comes from the noise: "solve" (paper), "euler", "direct" (ode.dynamics)
     order: int = 1  # 1: the ODE dz/dt = f(t, z) (the paper's); 0: f(t, noise) is the state at t (ode.dynamics)
     keyframes: int = 0  # train on this many frames evenly spaced in time (first and last kept); 0: every frame
     until: float = 1.0  # train on the frames up to this fraction of [t_S, t_E] only (extrapolate past it)
@@ -106,6 +107,7 @@ class TrainConfig:
     crops: int = 36
     brdf: str = "anisotropic"  # or "isotropic" (one roughness channel; the latent has one channel less)
     height_weight: float = 1.0  # init phase: weight of the squared penalty pulling the height map to zero
+    colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
 
     @property
     def iters(self) -> int:
@@ -132,6 +134,7 @@ class TrainConfig:
             "brdf": ("anisotropic", "isotropic"),
             "features": ("auto", "vgg19", "random", "pca"),
             "fallback_features": ("random", "pca"),
+            "warmup": ("solve", "euler", "direct"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -164,13 +167,15 @@ class TrainConfig:
                 raise ConfigError(f"field '{name}' must be positive, got {v!r}")
         if not self.unet.widths or any(p.lr is not None and not p.lr > 0 for p in self.phases):
             raise ConfigError("field 'unet.widths' must list at least one width, and a phase's lr must be positive")
-        for name in ("penalty_weight", "kinetic", "height_weight"):
+        for name in ("penalty_weight", "kinetic", "height_weight", "colour_weight"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
         if self.order not in (0, 1):
             raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
         if self.order == 0 and self.kinetic:
             raise ConfigError("field 'kinetic' must be 0 for order 0 (there is no trajectory to integrate)")
+        if self.order == 0 and self.warmup != "solve":
+            raise ConfigError(f"field 'warmup' must be 'solve' for order 0 (it has no warm-up), got {self.warmup!r}")
         if self.keyframes == 1 or self.keyframes < 0:
             raise ConfigError(f"field 'keyframes' must be 0 (every frame) or at least 2, got {self.keyframes}")
         if not 0 < self.until <= 1:

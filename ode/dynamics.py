@@ -28,30 +28,67 @@ from .solve import solve, solve_kinetic
 
 
 class FirstOrder(eqx.Module):
-    """dz/dt = f(t, z), integrated by adaptive Heun; ``kinetic > 0`` adds the kinetic-energy penalty's energy."""
+    """dz/dt = f(t, z), integrated by adaptive Heun; ``kinetic > 0`` adds the kinetic-energy penalty's energy.
+
+    ``warmup`` says how the state at t_S comes from the noise at t_I: ``"solve"`` integrates the field over
+    [t_I, t_S] (the paper's); ``"euler"`` takes one explicit Euler step of it, z(t_S) = z(t_I) + (t_S - t_I) f(t_I,
+    z(t_I)); ``"direct"`` takes the network's output at t_I as the state, z(t_S) = f(t_I, z(t_I)) (the zeroth-order
+    model's first frame). The last two cost one network pass where the adaptive solver takes most of its steps
+    learning to denoise; the process t >= t_S is the ODE in all three. Their warm-up states are the straight line
+    from the noise to z(t_S)."""
 
     rtol: float = eqx.field(static=True, default=1e-2)
     atol: float = eqx.field(static=True, default=1e-2)
     max_steps: int = eqx.field(static=True, default=512)
     kinetic: bool = eqx.field(static=True, default=False)
+    warmup: str = eqx.field(static=True, default="solve")
+    t_start: float = eqx.field(static=True, default=0.0)
     order: int = eqx.field(static=True, default=1)
     has_warmup: ClassVar[bool] = True
 
-    def advance(
-        self, model, carry: Float[Array, "h w c"], t0, t1
-    ) -> tuple[Float[Array, "h w c"], Float[Array, "h w c"], Float[Array, ""], Int[Array, ""], Bool[Array, ""]]:
-        """(z1, next carry, kinetic energy of the segment (0 without the penalty), solver steps, ok)."""
+    def _start(self, model, z0: Float[Array, "h w c"], t0) -> Float[Array, "h w c"]:
+        """The state at t_S from the noise at t0 = t_I, in one network pass (``warmup`` "euler" or "direct")."""
+        out = model(t0, z0)
+        return z0 + (self.t_start - t0) * out if self.warmup == "euler" else out
+
+    def _solve(self, model, carry, t0, t1):
         kw = dict(rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
         if self.kinetic:
             z1, energy, steps, ok = solve_kinetic(model, carry, t0, t1, **kw)
         else:
             (z1, steps, ok), energy = solve(model, carry, t0, t1, **kw), jnp.zeros(())
+        return z1, energy, steps.astype(jnp.int32), ok
+
+    def advance(
+        self, model, carry: Float[Array, "h w c"], t0, t1
+    ) -> tuple[Float[Array, "h w c"], Float[Array, "h w c"], Float[Array, ""], Int[Array, ""], Bool[Array, ""]]:
+        """(z1, next carry, kinetic energy of the segment (0 without the penalty), solver steps, ok)."""
+        if self.warmup == "solve":
+            z1, energy, steps, ok = self._solve(model, carry, t0, t1)
+        else:
+            # Alg. 1's warm-up segment is the one from t_I (to t_S); every other starts at or after t_S
+
+            def start(c):
+                return self._start(model, c, t0), jnp.zeros(()), jnp.int32(1), jnp.array(True)
+
+            def process(c):
+                return self._solve(model, c, t0, t1)
+
+            z1, energy, steps, ok = jax.lax.cond(t0 < self.t_start, start, process, carry)
         return z1, jax.lax.stop_gradient(z1), energy, steps, ok
 
     def trajectory(
-        self, model, z0: Float[Array, "h w c"], t0, ts: Float[Array, " n"], max_steps: int
+        self, model, z0: Float[Array, "h w c"], t0: float, ts: Float[Array, " n"], max_steps: int
     ) -> tuple[Float[Array, "n h w c"], Int[Array, ""], Bool[Array, ""]]:
-        return solve(model, z0, t0, ts[-1], ts=ts, rtol=self.rtol, atol=self.atol, max_steps=max_steps)
+        kw = dict(rtol=self.rtol, atol=self.atol, max_steps=max_steps)
+        if self.warmup == "solve" or t0 >= self.t_start:
+            return solve(model, z0, t0, ts[-1], ts=ts, **kw)
+        z_start = self._start(model, z0, t0)
+        after = jnp.maximum(ts, self.t_start)
+        zs, steps, ok = solve(model, z_start, self.t_start, after[-1], ts=after, **kw)
+        w = jnp.clip((ts - t0) / (self.t_start - t0), 0.0, 1.0)[:, None, None, None]
+        warm = (1 - w) * z0 + w * z_start
+        return jnp.where((ts < self.t_start)[:, None, None, None], warm, zs), steps + 1, ok
 
 
 class ZerothOrder(eqx.Module):
@@ -75,7 +112,14 @@ Dynamics = FirstOrder | ZerothOrder
 def make_dynamics(cfg) -> Dynamics:
     """The model order a run config describes (``order``: 1 the paper's ODE, 0 the direct map)."""
     if cfg.order == 1:
-        return FirstOrder(rtol=cfg.rtol, atol=cfg.atol, max_steps=cfg.max_steps, kinetic=cfg.kinetic > 0)
+        return FirstOrder(
+            rtol=cfg.rtol,
+            atol=cfg.atol,
+            max_steps=cfg.max_steps,
+            kinetic=cfg.kinetic > 0,
+            warmup=cfg.warmup,
+            t_start=cfg.t_start,
+        )
     if cfg.order == 0:
         return ZerothOrder()
     raise ValueError(f"unknown model order {cfg.order} (1: the ODE, 0: the direct map)")

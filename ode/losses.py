@@ -47,6 +47,12 @@ def gram_loss(xs: list[Array], ys: list[Array], key: PRNGKeyArray | None = None)
     return sum(jnp.mean(jnp.square(gram(x) - gram(y))) for x, y in zip(xs, ys)) / len(xs)
 
 
+def mean_colour(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"]) -> Float[Array, ""]:
+    """Squared distance of the mean colours: the one statistic a texture distance over many feature layers lets
+    drift (a flash render a few percent darker than its crop costs little next to the structure layers)."""
+    return jnp.sum(jnp.square(x.mean(axis=(0, 1)) - y.mean(axis=(0, 1))))
+
+
 LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss}
 
 

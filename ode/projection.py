@@ -21,7 +21,7 @@ from ndae import renderer
 
 from .config import ConfigError
 from .features import FeatureNet
-from .losses import LOSSES, range_penalty_l1, range_penalty_l2
+from .losses import LOSSES, mean_colour, range_penalty_l1, range_penalty_l2
 from .unet import UNet, UNetConfig
 
 CENTRE_LIGHT = renderer.LIGHTS["centre"]  # the capture flash, next to the lens
@@ -153,7 +153,8 @@ class SVBRDFVariant(Variant):
     The ODE runs at ``crop`` size while exemplar frames are ``full`` size. Losses: ``init`` compares renders of the
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
     directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
-    rendered as a crop at a random true position with the same crop of the frame. Both average ``crops`` draws."""
+    rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
+    squared distance of their mean colours). Both average ``crops`` draws."""
 
     features: FeatureNet | None
     full: int = eqx.field(static=True)
@@ -163,6 +164,7 @@ class SVBRDFVariant(Variant):
     distance: str = eqx.field(static=True, default="swd")
     penalty_weight: float = eqx.field(static=True, default=100.0)
     height_weight: float = eqx.field(static=True, default=1.0)
+    colour_weight: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
     phases: ClassVar[tuple[str, ...]] = ("init", "local")
@@ -195,6 +197,7 @@ class SVBRDFVariant(Variant):
             distance=cfg.distance,
             penalty_weight=cfg.penalty_weight,
             height_weight=cfg.height_weight,
+            colour_weight=cfg.colour_weight,
             noise_std=cfg.noise_std,
         )
 
@@ -275,7 +278,8 @@ class SVBRDFVariant(Variant):
             points = renderer.crop_points(self.full, c, row.astype(jnp.float32), col.astype(jnp.float32))
             pred = renderer.render(maps, points, CENTRE_LIGHT, self.intensity(model))
             tgt = jax.lax.dynamic_slice(target, (row, col, 0), (c, c, 3))
-            return LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
+            d = LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
+            return d + self.colour_weight * mean_colour(pred, tgt)
 
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
         return jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops)))

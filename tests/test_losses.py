@@ -9,6 +9,7 @@ import numpy as np
 from ndae.ode.losses import (
     gram,
     gram_loss,
+    mean_colour,
     range_penalty_l1,
     range_penalty_l2,
     sliced_wasserstein,
@@ -59,3 +60,10 @@ def test_penalties():
     np.testing.assert_allclose(range_penalty_l1(x), (0.5 + 0.5) / 4)
     np.testing.assert_allclose(range_penalty_l2(x), (0.5**2 + 0.5**2) / 4, rtol=1e-5)
     assert float(range_penalty_l1(jnp.array([0.0, 0.5, 1.0]))) == 0.0
+
+
+def test_mean_colour_sees_only_the_mean():
+    x = jax.random.uniform(jax.random.PRNGKey(0), (8, 8, 3))
+    shuffled = jax.random.permutation(jax.random.PRNGKey(1), x.reshape(-1, 3)).reshape(4, 16, 3)
+    np.testing.assert_allclose(mean_colour(x, shuffled), 0.0, atol=1e-10)  # any arrangement, any size
+    np.testing.assert_allclose(mean_colour(x, x + jnp.array([0.1, -0.2, 0.0])), 0.05, rtol=1e-5)

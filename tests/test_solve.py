@@ -76,3 +76,35 @@ def test_kinetic_energy_closed_forms():
     z1, e, _, ok = solve_kinetic(lambda t, z: -z, z0, 0.0, 1.0, rtol=1e-6, atol=1e-6)
     assert float(e) == pytest.approx(float(jnp.mean(z0**2)) * (1 - np.exp(-2.0)) / 2, rel=1e-3)
     np.testing.assert_allclose(z1, z0 * np.exp(-1.0), rtol=1e-3, atol=1e-4)
+
+
+def test_one_pass_warmups_closed_forms_and_the_solve_after_them():
+    """FirstOrder(warmup="euler" | "direct"): z(t_S) in one network pass from the noise at t_I (the straight line
+    between them inside the warm-up), the adaptive solve from t_S on."""
+    from ndae.ode.dynamics import FirstOrder
+
+    def field(t, z):
+        return -0.7 * z + 0.1 * t
+
+    z0 = jnp.ones((2, 2, 3))
+    ts = jnp.array([-1.0, -0.5, 0.0, 2.0])
+    for warmup, first in (("euler", z0 + 1.0 * field(-1.0, z0)), ("direct", field(-1.0, z0))):
+        dyn = FirstOrder(warmup=warmup, t_start=0.0)
+        zs, steps, ok = jax.jit(lambda z, d=dyn: d.trajectory(field, z, -1.0, ts, 64))(z0)
+        assert bool(ok) and int(steps) > 1  # 1 pass + the adaptive solve 0..2
+        np.testing.assert_allclose(zs[0], z0, atol=1e-6)
+        np.testing.assert_allclose(zs[1], 0.5 * (z0 + first), atol=1e-6)
+        np.testing.assert_allclose(zs[2], first, atol=1e-6)
+        after, _, _ = solve(field, first, 0.0, 2.0)
+        np.testing.assert_allclose(zs[3], after, atol=1e-6)
+        # Alg. 1's warm-up segment (t0 = t_I) is the one pass; a segment from t_S on is the solver's
+        advance = jax.jit(dyn.advance, static_argnums=0)
+        z1, _, energy, steps, ok = advance(field, z0, jnp.float32(-1.0), jnp.float32(0.0))
+        np.testing.assert_allclose(z1, first, atol=1e-6)
+        assert int(steps) == 1 and bool(ok) and float(energy) == 0.0
+        z1, _, _, steps, _ = advance(field, first, jnp.float32(0.0), jnp.float32(2.0))
+        np.testing.assert_allclose(z1, after, atol=1e-6)
+        # a warm-up-only trajectory ends at t_S without a solve
+        zs, steps, _ = dyn.trajectory(field, z0, -1.0, jnp.array([-1.0, 0.0]), 64)
+        np.testing.assert_allclose(zs[1], first, atol=1e-6)
+        assert int(steps) == 1
