@@ -97,7 +97,7 @@ class TrainConfig:
     features: str = "auto"  # "auto" (VGG-19 if its file is there, else the fallback) | "vgg19" | "random" | "pca"
     fallback_features: str = "random"  # "random" | "pca" (ode.features.exemplar_pca): what "auto" uses without VGG-19
     seed: int = 0
-    warmup: str = "solve"  # how z(t_S) comes from the noise: "solve" (paper), "euler", "direct" (ode.dynamics)
+    warmup: str = "solve"  # z(t_S) from the noise: "solve" (paper), "euler", "direct" (ode.dynamics); order 0: unused
     order: int = 1  # 1: the ODE dz/dt = f(t, z) (the paper's); 0: f(t, noise) is the state at t (ode.dynamics)
     keyframes: int = 0  # train on this many frames evenly spaced in time (first and last kept); 0: every frame
     until: float = 1.0  # train on the frames up to this fraction of [t_S, t_E] only (extrapolate past it)
@@ -174,8 +174,6 @@ class TrainConfig:
             raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
         if self.order == 0 and self.kinetic:
             raise ConfigError("field 'kinetic' must be 0 for order 0 (there is no trajectory to integrate)")
-        if self.order == 0 and self.warmup != "solve":
-            raise ConfigError(f"field 'warmup' must be 'solve' for order 0 (it has no warm-up), got {self.warmup!r}")
         if self.keyframes == 1 or self.keyframes < 0:
             raise ConfigError(f"field 'keyframes' must be 0 (every frame) or at least 2, got {self.keyframes}")
         if not 0 < self.until <= 1:
@@ -234,25 +232,27 @@ _RGB_PAPER = TrainConfig(
     plateau_patience=2500,
 )
 
-# quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The warm-up is trained alone first
-# (R = 1: every iteration from fresh noise to t_S) at a higher learning rate, then Alg. 1 with R = 6 at a lower one,
-# halving on plateaus. Noise of std 0.5 at t_I starts the image mostly inside [0, 1], so the warm-up learns to
-# denoise instead of spending its first hundred iterations on the range penalty, and the field stays soft (about 9
-# solver steps per Alg. 1 segment). Measured on 2 cores: about 10 minutes in all.
+# quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The first frame is the network's output
+# at t_I (warmup "direct": one pass instead of the adaptive solve, which spent most of its steps learning to denoise
+# and let per-pixel noise through). The warm-up is trained alone first (R = 1: every iteration from fresh noise to
+# t_S) at a higher learning rate, then Alg. 1 with R = 6 at a lower one, halving on plateaus. Noise of std 0.5 at t_I
+# starts the state mostly inside [0, 1], so the range penalty does not dominate the first iterations and the field
+# stays soft (3-7 solver steps per Alg. 1 segment). Measured on 2 cores: about 6 minutes in all.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",
     size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
-    phases=(PhaseConfig("global", 200, 1, lr=3e-3), PhaseConfig("global", 1600, 6, lr=1e-3)),
+    phases=(PhaseConfig("global", 400, 1, lr=3e-3), PhaseConfig("global", 3200, 6, lr=1e-3)),
     lr=3e-3,
     lr_min=2.5e-4,
     eval_every=100,
-    checkpoint_every=50,
+    checkpoint_every=100,
     plateau_patience=200,
     features="auto",
     noise_std=0.5,
     fallback_features="pca",
+    warmup="direct",
 )
 
 # long: for a CPU left running for about an hour: the quick recipe at 64^2 (twice the resolution, so textures with
@@ -264,6 +264,7 @@ _RGB_LONG = dataclasses.replace(
     phases=(PhaseConfig("global", 300, 1, lr=3e-3), PhaseConfig("global", 2700, 6, lr=1e-3)),
     plateau_patience=300,
     checkpoint_every=50,
+    warmup="solve",  # measured with the adaptive warm-up (README, "Quality figures")
 )
 
 # direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time
@@ -297,9 +298,12 @@ _SVBRDF_PAPER = TrainConfig(
     plateau_patience=2500,
 )
 
-# quick: sized for 2 CPU cores: 64^2 frames, 32^2 crops, 4 crops or shuffles, widths 16/32. Noise of std 0.5 at t_I
-# (the maps start mostly in range, as for RGB) keeps the field soft: on copper 10 solver steps per local-phase
-# iteration and 50 per trajectory t_I..t_E, 1,800 iterations in about 9 minutes (README, "Quality figures").
+# quick: sized for 2 CPU cores: 64^2 frames, 32^2 crops, 4 crops or shuffles, widths 16/32. As for RGB, the first
+# frame is the network's output at t_I (warmup "direct") and noise of std 0.5 at t_I starts the maps mostly in
+# range. The init phase is short: its loss (renders of shuffled pixels against shuffled target pixels) is minimised by
+# maps that are the same everywhere, and a first frame computed in one pass can settle there (honeycomb_melting after
+# 1,200 init iterations: one constant frame; ``_SVBRDF_DIRECT`` below). About 8 minutes on 2 cores (README,
+# "Quality figures").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
@@ -307,24 +311,20 @@ _SVBRDF_QUICK = dataclasses.replace(
     crop=32,
     crops=4,
     unet=UNetConfig(channels=18, widths=(16, 32), attention=False),
-    phases=(
-        PhaseConfig("init", 240, 1, lr=2e-3),
-        PhaseConfig("init", 160, 2, lr=5e-4),
-        PhaseConfig("local", 1400, 6, fresh_optimizer=True, lr=5e-4),
-    ),
+    phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 3480, 6, fresh_optimizer=True, lr=5e-4)),
     lr=2e-3,
     lr_min=1e-4,
     eval_every=50,
-    checkpoint_every=25,
+    checkpoint_every=100,
     plateau_patience=200,
     noise_std=0.5,
+    warmup="direct",
 )
 
-# direct: the zeroth-order model on the quick recipe with a short init phase. The init loss (renders of shuffled
-# pixels against shuffled target pixels) is minimised by maps that are the same everywhere; an ODE keeps its noise
-# through it, but a direct map can settle there and never leave (honeycomb_melting after the quick preset's 400
-# init iterations, scaled to 1,200: one constant frame at every time). 120 iterations give the average look without
-# that (README, "The direct preset").
+# direct: the zeroth-order model on the quick recipe, with more local iterations. Its init phase is as short as the
+# quick preset's for the same reason: after the earlier quick preset's 400 init iterations scaled to 1,200,
+# honeycomb_melting was one constant frame at every time; 120 give the average look without that (README, "The
+# direct preset").
 _SVBRDF_DIRECT = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="direct",

@@ -48,6 +48,7 @@ class FirstOrder(eqx.Module):
 
     def _start(self, model, z0: Float[Array, "h w c"], t0) -> Float[Array, "h w c"]:
         """The state at t_S from the noise at t0 = t_I, in one network pass (``warmup`` "euler" or "direct")."""
+        t0 = jnp.asarray(t0, jnp.float32)
         out = model(t0, z0)
         return z0 + (self.t_start - t0) * out if self.warmup == "euler" else out
 

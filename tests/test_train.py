@@ -197,10 +197,12 @@ def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
     assert json.loads((tmp_path / "kinetic" / "config.json").read_text())["kinetic"] == 10.0
 
 
-def test_warmup_training_cleans_the_first_frame(tmp_path):
-    """A short warm-up-only run (R = 1) of the quick network on the bundled rusting steel at 16^2: the first frame
-    starts as the initial noise (the field is zero at initialisation) and comes measurably closer to the smooth
-    steel's gradient energy."""
+@pytest.mark.parametrize("warmup", ["solve", "direct"])
+def test_warmup_training_cleans_the_first_frame(tmp_path, warmup):
+    """A short warm-up-only run (R = 1) of the quick network on the bundled rusting steel at 16^2. Solved warm-up
+    (the paper's): the first frame starts as the initial noise (the field is zero at initialisation) and comes
+    measurably closer to the smooth steel's gradient energy. Direct warm-up (the quick preset's): it starts flat
+    grey (the network's zero output) and gains the steel's texture, without the noise's roughness."""
     from conftest import RUSTING_STEEL
 
     from ndae.metrics.figures import looks_like
@@ -215,12 +217,18 @@ def test_warmup_training_cleans_the_first_frame(tmp_path):
         eval_every=60,
         checkpoint_every=60,
         features="random",
+        warmup=warmup,
     )
     target = load_exemplar(RUSTING_STEEL, 16, 99, 0.0, 5.0).frames[0]
     train(RUSTING_STEEL, tmp_path / "run", cfg, progress=False)
     loaded = load_run(tmp_path / "run")
-    noise = loaded.variant.noise(jax.random.PRNGKey(3), 16, cfg.unet.channels)  # what the untrained field returns
-    before = looks_like(np.clip(np.asarray(loaded.variant.appearance(loaded.model, noise)), 0, 1), target)[1]
-    after = looks_like(sample_images(loaded, 16, np.zeros(1, np.float32), seed=3)[0][0], target)[1]
-    assert before > 4.0  # noise of std 0.5 around grey: far rougher than clean steel
-    assert after < 0.6 * before
+    noise = loaded.variant.noise(jax.random.PRNGKey(3), 16, cfg.unet.channels)
+    untrained = noise if warmup == "solve" else jnp.zeros_like(noise)  # what the untrained field gives at t_S
+    before = looks_like(np.clip(np.asarray(loaded.variant.appearance(loaded.model, untrained)), 0, 1), target)
+    after = looks_like(sample_images(loaded, 16, np.zeros(1, np.float32), seed=3)[0][0], target)
+    if warmup == "solve":
+        assert before[1] > 4.0  # noise of std 0.5 around grey: far rougher than clean steel
+        assert after[1] < 0.6 * before[1]
+    else:
+        assert before[1] == 0.0  # one flat colour
+        assert 0.25 < after[1] < 2.0 and after[0] < 0.6 * before[0]
