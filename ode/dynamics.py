@@ -11,7 +11,8 @@ Both share one contract, so the trainer and the sampler never ask which one they
   mechanism carries over: one noise image is supervised at R stratified times before it is redrawn);
 - ``trajectory(model, z0, t0, ts) -> (zs, steps, ok)``: the states at every time of ``ts`` from the initial noise.
 
-``steps`` counts solver steps (0 for zeroth order); ``ok`` is False when a solve ran out of its budget.
+``steps`` counts solver steps (0 for zeroth order; a one-pass warm-up counts as 1); ``ok`` is False when a solve ran
+out of its budget.
 ``has_warmup`` says whether a state exists before t_S (the warm-up from noise, which dynamics transfer replaces).
 """
 
