@@ -129,6 +129,9 @@ def svbrdf_run(tmp_path_factory):
         eval_every=6,
         checkpoint_every=6,
         features="random",
+        # the paper's warm-up: the Mitsuba parity tests' footprint tolerances were set on this run's maps; the
+        # one-pass warm-up's (12 iterations) differ at a few pixels by more (median 0, mean relative 0.23 at t_E)
+        warmup="solve",
     )
     train(COPPER, root / "run", cfg, progress=False)
     return root / "run"
