@@ -74,6 +74,7 @@ def tiny_config():
         checkpoint_every=4,
         features="random",
         lr=2e-3,
+        warmup="solve",  # see tiny_rgb_config
     )
 
 
@@ -92,6 +93,10 @@ def tiny_rgb_config(**changes):
         checkpoint_every=12,
         features="random",
         lr=5e-3,
+        # the paper's warm-up: after 12 iterations a one-pass warm-up (the quick preset's) starts from an almost
+        # flat picture, which the checks written on these runs (transfer's colour offset) do not expect; the
+        # one-pass warm-ups have their own tests (test_solve, test_train)
+        warmup="solve",
     )
     return dataclasses.replace(cfg, **changes)
 
