@@ -64,7 +64,8 @@ class FirstOrder(eqx.Module):
     def advance(
         self, model, carry: Float[Array, "h w c"], t0, t1
     ) -> tuple[Float[Array, "h w c"], Float[Array, "h w c"], Float[Array, ""], Int[Array, ""], Bool[Array, ""]]:
-        """(z1, next carry, kinetic energy of the segment (0 without the penalty), solver steps, ok)."""
+        """(z1, next carry, kinetic energy of the segment (0 without the penalty, and for a one-pass warm-up),
+        solver steps, ok)."""
         if self.warmup == "solve":
             z1, energy, steps, ok = self._solve(model, carry, t0, t1)
         else:

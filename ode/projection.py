@@ -115,6 +115,15 @@ class RGBVariant(Variant):
     def from_config(cls, cfg, features: FeatureNet | None) -> RGBVariant:
         return cls(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight, noise_std=cfg.noise_std)
 
+    @classmethod
+    def check_config(cls, cfg) -> None:
+        """As every variant's, and no mean-colour weight: it belongs to the svBRDF local loss, which RGB has not."""
+        super().check_config(cfg)
+        if cfg.colour_weight:
+            raise ConfigError(
+                f"field 'colour_weight' applies to --kind svbrdf only; it must be 0, got {cfg.colour_weight}"
+            )
+
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
 

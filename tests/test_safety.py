@@ -183,6 +183,10 @@ CASES = {
         ["sample", _run_copy(t, r, _config_edit(lr=float("nan"))), "--out", t / "s"],
         "non-finite number NaN",
     ),
+    "sample: config with an unknown warm-up": lambda t, r, g: (
+        ["sample", _run_copy(t, r, _config_edit(warmup="fast")), "--out", t / "s"],
+        "field 'warmup' must be one of solve, euler, direct, got 'fast'",
+    ),
     "sample: config with a bad phase": lambda t, r, g: (
         ["sample", _run_copy(t, r, _config_edit(phases=[{"loss": "global"}])), "--out", t / "s"],
         "missing field 'phases[0].iters'",

@@ -98,6 +98,9 @@ def test_config_checks_and_isotropic_preset():
         dataclasses.replace(cfg, crop=300).check()
     with pytest.raises(ValueError, match="svbrdf only"):
         with_brdf(preset("rgb", "quick"), "isotropic")
+    with pytest.raises(ValueError, match="field 'colour_weight' applies to --kind svbrdf only"):
+        dataclasses.replace(preset("rgb", "quick"), colour_weight=1.0).check()
+    dataclasses.replace(cfg, colour_weight=1.0).check()  # the svBRDF local loss takes it
 
 
 def test_training_runs_both_phases_and_learns_the_intensity(svbrdf_run):
