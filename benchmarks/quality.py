@@ -3,10 +3,13 @@
 the same run: exemplar frame 0 repeated (static) and, with ``--framewise``, the frame-wise baseline.
 
     python benchmarks/quality.py EXEMPLAR [EXEMPLAR ...] [--kind rgb|svbrdf] [--preset quick] [--seeds K]
-                                 [--iters N] [--set FIELD=VALUE]... [--framewise] [--out DIR] [--json]
+                                 [--iters N] [--set FIELD=VALUE]... [--framewise [--framewise-frames K]]
+                                 [--out DIR] [--json]
 
 Frames are sampled at the training size (svBRDF: centre-flash renders at the exemplar size) with as many frames
-as the exemplar has, and paired with the exemplar resized to that size.
+as the exemplar has, and paired with the exemplar resized to that size. ``--framewise-frames K`` optimises the
+frame-wise baseline on K frames evenly spaced in time (scored against the same K exemplar frames): Gram and SWD are
+means over frames, so K of 100 estimate them at K/100 of the cost (about 40 minutes for 100 frames at 64^2).
 """
 
 from __future__ import annotations
@@ -116,6 +119,12 @@ def main() -> None:
         help="override a config field (JSON value), e.g. --set order=0 --set keyframes=5",
     )
     p.add_argument("--framewise", action="store_true", help="also the frame-wise baseline (slow: ~10 min at 32^2)")
+    p.add_argument(
+        "--framewise-frames",
+        type=_positive,
+        metavar="K",
+        help="the frame-wise baseline on K evenly spaced frames (default: all)",
+    )
     p.add_argument("--out", default="/tmp/ndae_quality")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
@@ -142,14 +151,16 @@ def main() -> None:
 
             folder = Path(a.out) / f"{name}_framewise"
             shutil.rmtree(folder, ignore_errors=True)
+            k = min(a.framewise_frames or len(ex), len(ex))
             with OutputFolder.open(folder, "baseline") as out:
-                info = framewise(exemplar, out, size=ex.shape[1], frames=len(ex), progress=False)
+                info = framewise(exemplar, out, size=ex.shape[1], frames=k, progress=False)
+            target = ex if k == len(ex) else load_exemplar(exemplar, ex.shape[1], k, 0.0, 1.0).frames
             rows.append(
                 {
                     "exemplar": name,
-                    "method": "frame-wise",
+                    "method": "frame-wise" + ("" if k == len(ex) else f" ({k} of {len(ex)} frames)"),
                     "train_s": info["seconds"],
-                    **scores(features, load_framewise(folder)[1], ex),
+                    **scores(features, load_framewise(folder)[1], target),
                 }
             )
     if a.json:

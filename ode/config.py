@@ -255,16 +255,15 @@ _RGB_QUICK = dataclasses.replace(
     warmup="direct",
 )
 
-# long: for a CPU left running for about an hour: the quick recipe at 64^2 (twice the resolution, so textures with
-# detail of a few pixels at 32^2 keep it) with more iterations in both phases.
+# long: for a CPU left running for about an hour: the quick recipe (one-pass first frame included) at 64^2, twice
+# the resolution, so textures with detail of a few pixels at 32^2 keep it, with more iterations in both phases.
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
     size=64,
-    phases=(PhaseConfig("global", 300, 1, lr=3e-3), PhaseConfig("global", 2700, 6, lr=1e-3)),
+    phases=(PhaseConfig("global", 500, 1, lr=3e-3), PhaseConfig("global", 4500, 6, lr=1e-3)),
     plateau_patience=300,
     checkpoint_every=50,
-    warmup="solve",  # measured with the adaptive warm-up (README, "Quality figures")
 )
 
 # direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time
@@ -319,6 +318,19 @@ _SVBRDF_QUICK = dataclasses.replace(
     plateau_patience=200,
     noise_std=0.5,
     warmup="direct",
+)
+
+# long: for a CPU left running for about an hour: the quick recipe at twice the resolution (128^2 frames, 64^2 crops)
+# with a third network level, so the receptive field keeps its size relative to the texture.
+_SVBRDF_LONG = dataclasses.replace(
+    _SVBRDF_QUICK,
+    preset="long",
+    size=128,
+    crop=64,
+    unet=UNetConfig(channels=18, widths=(16, 32, 64), attention=False),
+    phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 4880, 6, fresh_optimizer=True, lr=5e-4)),
+    plateau_patience=300,
+    checkpoint_every=50,
 )
 
 # direct: the zeroth-order model on the quick recipe, with more local iterations. Its init phase is as short as the
@@ -383,6 +395,7 @@ _PRESETS = {
     ("rgb", "direct"): _RGB_DIRECT,
     ("svbrdf", "paper"): _SVBRDF_PAPER,
     ("svbrdf", "quick"): _SVBRDF_QUICK,
+    ("svbrdf", "long"): _SVBRDF_LONG,
     ("svbrdf", "direct"): _SVBRDF_DIRECT,
 }
 

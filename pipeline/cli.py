@@ -138,8 +138,9 @@ def _add_train(sub, shared) -> None:
         "--preset",
         choices=PRESET_NAMES,
         default="quick",
-        help="quick: ~10 min on 2 CPU cores; long: ~1 hour on 2 cores at 64^2 (RGB); direct: the zeroth-order model "
-        "(no ODE: no warm-up frames, no transfer), ~3-5 min on 2 cores; paper: the paper's, for a GPU",
+        help="quick: ~10 min on 2 CPU cores; long: under an hour on 2 cores at twice the quick size; direct: the "
+        "zeroth-order model (no ODE: no warm-up frames, no transfer), ~3-5 min on 2 cores; paper: the paper's, "
+        "for a GPU",
     )
     t.add_argument(
         "--iters",

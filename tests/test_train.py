@@ -232,3 +232,18 @@ def test_warmup_training_cleans_the_first_frame(tmp_path, warmup):
     else:
         assert before[1] == 0.0  # one flat colour
         assert 0.25 < after[1] < 2.0 and after[0] < 0.6 * before[0]
+
+
+@pytest.mark.parametrize("kind", ["rgb", "svbrdf"])
+def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
+    from ndae.ode.config import preset
+    from ndae.ode.projection import VARIANTS
+
+    quick, long = preset(kind, "quick"), preset(kind, "long")
+    long.check()
+    assert long.size == 2 * quick.size and long.crop == 2 * quick.crop
+    assert VARIANTS[kind].ode_size(long) % long.unet.multiple == 0
+    assert long.warmup == quick.warmup == "direct" and long.order == quick.order == 1
+    assert long.iters > quick.iters and [p.loss for p in long.phases] == [p.loss for p in quick.phases]
+    same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops")
+    assert all(getattr(long, f) == getattr(quick, f) for f in same)
