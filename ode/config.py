@@ -108,6 +108,7 @@ class TrainConfig:
     brdf: str = "anisotropic"  # or "isotropic" (one roughness channel; the latent has one channel less)
     height_weight: float = 1.0  # init phase: weight of the squared penalty pulling the height map to zero
     colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
+    relief_weight: float = 0.0  # local phase: weight of the height map's variance (a bumpy surface's glints); 0: paper
 
     @property
     def iters(self) -> int:
@@ -167,7 +168,7 @@ class TrainConfig:
                 raise ConfigError(f"field '{name}' must be positive, got {v!r}")
         if not self.unet.widths or any(p.lr is not None and not p.lr > 0 for p in self.phases):
             raise ConfigError("field 'unet.widths' must list at least one width, and a phase's lr must be positive")
-        for name in ("penalty_weight", "kinetic", "height_weight", "colour_weight"):
+        for name in ("penalty_weight", "kinetic", "height_weight", "colour_weight", "relief_weight"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
         if self.order not in (0, 1):

@@ -117,12 +117,13 @@ class RGBVariant(Variant):
 
     @classmethod
     def check_config(cls, cfg) -> None:
-        """As every variant's, and no mean-colour weight: it belongs to the svBRDF local loss, which RGB has not."""
+        """As every variant's, and no mean-colour or relief weight: they belong to the svBRDF local loss."""
         super().check_config(cfg)
-        if cfg.colour_weight:
-            raise ConfigError(
-                f"field 'colour_weight' applies to --kind svbrdf only; it must be 0, got {cfg.colour_weight}"
-            )
+        for name in ("colour_weight", "relief_weight"):
+            if getattr(cfg, name):
+                raise ConfigError(
+                    f"field '{name}' applies to --kind svbrdf only; it must be 0, got {getattr(cfg, name)}"
+                )
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
@@ -163,7 +164,8 @@ class SVBRDFVariant(Variant):
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
     directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
     rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
-    squared distance of their mean colours). Both average ``crops`` draws."""
+    squared distance of their mean colours, and ``relief_weight`` times the height's variance over the latent).
+    Both average ``crops`` draws."""
 
     features: FeatureNet | None
     full: int = eqx.field(static=True)
@@ -174,6 +176,7 @@ class SVBRDFVariant(Variant):
     penalty_weight: float = eqx.field(static=True, default=100.0)
     height_weight: float = eqx.field(static=True, default=1.0)
     colour_weight: float = eqx.field(static=True, default=0.0)
+    relief_weight: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
     phases: ClassVar[tuple[str, ...]] = ("init", "local")
@@ -207,6 +210,7 @@ class SVBRDFVariant(Variant):
             penalty_weight=cfg.penalty_weight,
             height_weight=cfg.height_weight,
             colour_weight=cfg.colour_weight,
+            relief_weight=cfg.relief_weight,
             noise_std=cfg.noise_std,
         )
 
@@ -291,7 +295,8 @@ class SVBRDFVariant(Variant):
             return d + self.colour_weight * mean_colour(pred, tgt)
 
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
-        return jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops)))
+        relief = self.relief_weight * jnp.var(z[..., map_channels(self.brdf)])
+        return jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops))) + relief
 
     def loss(
         self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "s s 3"], key
