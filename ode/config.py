@@ -97,7 +97,7 @@ class TrainConfig:
     features: str = "auto"  # "auto" (VGG-19 if its file is there, else the fallback) | "vgg19" | "random" | "pca"
     fallback_features: str = "random"  # "random" | "pca" (ode.features.exemplar_pca): what "auto" uses without VGG-19
     seed: int = 0
-    warmup: str = "solve"  # z(t_S) from the noise: "solve" (paper), "euler", "direct" (ode.dynamics); order 0: unused
+    warmup: str = "solve"  # z(t_S) from the noise: "solve" (paper), "euler", "direct", "seeded" (ode.dynamics)
     order: int = 1  # 1: the ODE dz/dt = f(t, z) (the paper's); 0: f(t, noise) is the state at t (ode.dynamics)
     keyframes: int = 0  # train on this many frames evenly spaced in time (first and last kept); 0: every frame
     until: float = 1.0  # train on the frames up to this fraction of [t_S, t_E] only (extrapolate past it)
@@ -135,7 +135,7 @@ class TrainConfig:
             "brdf": ("anisotropic", "isotropic"),
             "features": ("auto", "vgg19", "random", "pca"),
             "fallback_features": ("random", "pca"),
-            "warmup": ("solve", "euler", "direct"),
+            "warmup": ("solve", "euler", "direct", "seeded"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

@@ -34,9 +34,13 @@ class FirstOrder(eqx.Module):
     ``warmup`` says how the state at t_S comes from the noise at t_I: ``"solve"`` integrates the field over
     [t_I, t_S] (the paper's); ``"euler"`` takes one explicit Euler step of it, z(t_S) = z(t_I) + (t_S - t_I) f(t_I,
     z(t_I)); ``"direct"`` takes the network's output at t_I as the state, z(t_S) = f(t_I, z(t_I)) (the zeroth-order
-    model's first frame). The last two cost one network pass where the adaptive solver takes most of its steps
-    learning to denoise; the process t >= t_S is the ODE in all three. Their warm-up states are the straight line
-    from the noise to z(t_S)."""
+    model's first frame); ``"seeded"`` is ``"direct"`` with the noise kept in the hidden channels (those from
+    ``shown`` on, which the appearance is not made of), z(t_S) = f(t_I, z(t_I)) + hidden(z(t_I)): the first frame
+    is as clean, but the process starts from a state that still holds random seeds at every pixel, as the solved
+    warm-up's does, instead of an almost uniform one whose growth favours frame-sized patterns. The one-pass
+    warm-ups cost one network pass where the adaptive solver takes most of its steps learning to denoise; the
+    process t >= t_S is the ODE in all of them. Their warm-up states are the straight line from the noise to
+    z(t_S)."""
 
     rtol: float = eqx.field(static=True, default=1e-2)
     atol: float = eqx.field(static=True, default=1e-2)
@@ -44,14 +48,19 @@ class FirstOrder(eqx.Module):
     kinetic: bool = eqx.field(static=True, default=False)
     warmup: str = eqx.field(static=True, default="solve")
     t_start: float = eqx.field(static=True, default=0.0)
+    shown: int = eqx.field(static=True, default=3)
     order: int = eqx.field(static=True, default=1)
     has_warmup: ClassVar[bool] = True
 
     def _start(self, model, z0: Float[Array, "h w c"], t0) -> Float[Array, "h w c"]:
-        """The state at t_S from the noise at t0 = t_I, in one network pass (``warmup`` "euler" or "direct")."""
+        """The state at t_S from the noise at t0 = t_I, in one network pass (``warmup`` "euler", "direct", "seeded")."""
         t0 = jnp.asarray(t0, jnp.float32)
         out = model(t0, z0)
-        return z0 + (self.t_start - t0) * out if self.warmup == "euler" else out
+        if self.warmup == "euler":
+            return z0 + (self.t_start - t0) * out
+        if self.warmup == "seeded":
+            return out + jnp.where(jnp.arange(z0.shape[-1]) >= self.shown, z0, 0.0)
+        return out
 
     def _solve(self, model, carry, t0, t1):
         kw = dict(rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
@@ -114,6 +123,8 @@ Dynamics = FirstOrder | ZerothOrder
 
 def make_dynamics(cfg) -> Dynamics:
     """The model order a run config describes (``order``: 1 the paper's ODE, 0 the direct map)."""
+    from .projection import VARIANTS
+
     if cfg.order == 1:
         return FirstOrder(
             rtol=cfg.rtol,
@@ -122,6 +133,7 @@ def make_dynamics(cfg) -> Dynamics:
             kinetic=cfg.kinetic > 0,
             warmup=cfg.warmup,
             t_start=cfg.t_start,
+            shown=VARIANTS[cfg.kind].shown_channels(cfg),
         )
     if cfg.order == 0:
         return ZerothOrder()

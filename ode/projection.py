@@ -78,6 +78,11 @@ class Variant(eqx.Module):
         """How many ODE-sized renders (and their features) one loss evaluation holds (the memory guard's count)."""
         return 1
 
+    @classmethod
+    @abstractmethod
+    def shown_channels(cls, cfg) -> int:
+        """How many leading latent channels the appearance is made of; the rest are free (hidden)."""
+
     @abstractmethod
     def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]: ...
 
@@ -132,6 +137,11 @@ class RGBVariant(Variant):
     def ode_size(cls, cfg) -> int:
         """The exemplar's size."""
         return cfg.size
+
+    @classmethod
+    def shown_channels(cls, cfg) -> int:
+        """The image's three."""
+        return 3
 
     def appearance(self, model: Model, z: Float[Array, "h w c"]) -> Float[Array, "h w 3"]:
         return z[..., :3] * 0.5 + 0.5
@@ -226,6 +236,11 @@ class SVBRDFVariant(Variant):
     def renders_per_loss(cls, cfg) -> int:
         """Every crop (local loss) or pixel shuffle (init loss) of an iteration."""
         return cfg.crops
+
+    @classmethod
+    def shown_channels(cls, cfg) -> int:
+        """The maps and the height."""
+        return map_channels(cfg.brdf) + 1
 
     @classmethod
     def with_size(cls, cfg, size: int):

@@ -79,8 +79,9 @@ def test_kinetic_energy_closed_forms():
 
 
 def test_one_pass_warmups_closed_forms_and_the_solve_after_them():
-    """FirstOrder(warmup="euler" | "direct"): z(t_S) in one network pass from the noise at t_I (the straight line
-    between them inside the warm-up), the adaptive solve from t_S on."""
+    """FirstOrder(warmup="euler" | "direct" | "seeded"): z(t_S) in one network pass from the noise at t_I (the
+    straight line between them inside the warm-up), the adaptive solve from t_S on. "seeded" keeps the noise in the
+    hidden channels (from ``shown`` on)."""
     from ndae.ode.dynamics import FirstOrder
 
     def field(t, z):
@@ -88,8 +89,10 @@ def test_one_pass_warmups_closed_forms_and_the_solve_after_them():
 
     z0 = jnp.ones((2, 2, 3))
     ts = jnp.array([-1.0, -0.5, 0.0, 2.0])
-    for warmup, first in (("euler", z0 + 1.0 * field(-1.0, z0)), ("direct", field(-1.0, z0))):
-        dyn = FirstOrder(warmup=warmup, t_start=0.0)
+    seeded = field(-1.0, z0).at[..., 1:].add(z0[..., 1:])  # channel 0 shown, 1-2 hidden
+    cases = (("euler", z0 + 1.0 * field(-1.0, z0)), ("direct", field(-1.0, z0)), ("seeded", seeded))
+    for warmup, first in cases:
+        dyn = FirstOrder(warmup=warmup, t_start=0.0, shown=1)
         zs, steps, ok = jax.jit(lambda z, d=dyn: d.trajectory(field, z, -1.0, ts, 64))(z0)
         assert bool(ok) and int(steps) > 1  # 1 pass + the adaptive solve 0..2
         np.testing.assert_allclose(zs[0], z0, atol=1e-6)

@@ -109,6 +109,11 @@ def test_config_checks_and_isotropic_preset():
     iso = with_brdf(cfg, "isotropic")
     assert iso.unet.channels == 17 and iso.brdf == "isotropic"
     assert make_variant(iso, None).brdf == "isotropic"
+    from ndae.ode.dynamics import make_dynamics
+
+    # the seeded warm-up keeps the noise in the channels past the maps and the height
+    assert make_dynamics(cfg).shown == 9 and make_dynamics(iso).shown == 8
+    assert make_dynamics(preset("rgb", "quick")).shown == 3
     with pytest.raises(ValueError, match="crop size 300"):
         dataclasses.replace(cfg, crop=300).check()
     with pytest.raises(ValueError, match="svbrdf only"):
