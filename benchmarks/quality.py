@@ -152,13 +152,24 @@ def main() -> None:
             folder = Path(a.out) / f"{name}_framewise"
             shutil.rmtree(folder, ignore_errors=True)
             k = min(a.framewise_frames or len(ex), len(ex))
+            cfg = preset(a.kind, a.preset)  # the baseline optimises the loss the preset trains on
             with OutputFolder.open(folder, "baseline") as out:
-                info = framewise(exemplar, out, size=ex.shape[1], frames=k, progress=False)
+                info = framewise(
+                    exemplar,
+                    out,
+                    size=ex.shape[1],
+                    frames=k,
+                    features=cfg.features,
+                    fallback=cfg.fallback_features,
+                    progress=False,
+                    weights=weights,
+                )
             target = ex if k == len(ex) else load_exemplar(exemplar, ex.shape[1], k, 0.0, 1.0).frames
             rows.append(
                 {
                     "exemplar": name,
-                    "method": "frame-wise" + ("" if k == len(ex) else f" ({k} of {len(ex)} frames)"),
+                    "method": f"frame-wise ({info['feature_net']['features']}"
+                    + (")" if k == len(ex) else f", {k} of {len(ex)} frames)"),
                     "train_s": info["seconds"],
                     **scores(features, load_framewise(folder)[1], target),
                 }

@@ -31,12 +31,15 @@ def framewise(
     iters: int = 200,
     lr: float = 0.02,
     features: str = "auto",
+    fallback: str = "random",
     distance: str = "swd",
     seed: int = 0,
     progress: bool = True,
     weights: WeightsSource = WeightsSource(),
 ) -> dict:
-    """The frame-wise baseline into the output folder ``out`` (an :class:`export.outdir.OutputFolder`)."""
+    """The frame-wise baseline into the output folder ``out`` (an :class:`export.outdir.OutputFolder`).
+    ``features`` / ``fallback`` as a run's config (``pca``: from these frames), so that a baseline compared with a
+    run optimises the same loss the run trained on."""
     from tqdm import tqdm
 
     from ndae.export.media import write_png_sequence
@@ -44,7 +47,7 @@ def framewise(
     if (out.root / CONFIG).exists():
         raise RunError(f"{out.root}: already holds a run; choose another --out")
     ex = load_exemplar(exemplar_path, size, frames or MAX_FRAMES, 0.0, 1.0)
-    feats = load_features(features, seed=seed, weights=weights)
+    feats = load_features(features, seed=seed, fallback=fallback, exemplar=ex.frames, weights=weights)
     opt = optax.adam(lr)
     noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
 

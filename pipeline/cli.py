@@ -320,7 +320,12 @@ def _add_evaluation(sub, shared) -> None:
     b.add_argument("--size", type=_positive, default=32)
     b.add_argument("--frames", type=_positive, help="frames (default: the exemplar's, at most 100)")
     b.add_argument("--iters", type=_positive, default=200, help="optimisation steps per frame")
-    b.add_argument("--features", choices=["auto", "vgg19", "random"])
+    b.add_argument(
+        "--features",
+        choices=["auto", "vgg19", "random", "pca"],
+        help="the loss's features (default auto: VGG-19, else the random fallback; pca: the exemplar's own, as the "
+        "quick RGB preset's fallback)",
+    )
     b.add_argument("--seed", type=_seed, default=0)
 
 

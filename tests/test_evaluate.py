@@ -167,6 +167,16 @@ def test_framewise_baseline_and_evaluating_it_with_an_ode_run(trained_run, tmp_p
     assert all(np.isfinite(r["non_straightness"]) for r in rows)
 
 
+def test_framewise_baseline_takes_the_quick_presets_pca_features(spots_gif, tmp_path):
+    """A baseline compared with a quick RGB run optimises the loss the run trained on (features from the exemplar's
+    own patches), not the fixed random network the figures measure with."""
+    base = tmp_path / "pca"
+    args = ["baseline", "framewise", str(spots_gif), "--out", str(base), "--size", "16", "--frames", "2"]
+    assert main([*args, "--iters", "5", "--features", "pca"]) == 0
+    cfg = json.loads((base / "config.json").read_text())
+    assert cfg["feature_net"]["features"] == "exemplar-pca-v1" and cfg["frames"] == 2
+
+
 def test_evaluate_svbrdf_with_relit_ground_truth(svbrdf_run, tmp_path):
     gt = tmp_path / "gt"
     assert main(["synth", "patina", "--out", str(gt), "--size", "16", "--frames", "5"]) == 0
