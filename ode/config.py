@@ -256,8 +256,11 @@ _RGB_QUICK = dataclasses.replace(
     warmup="direct",
 )
 
-# long: for a CPU left running for about an hour: the quick recipe (one-pass first frame included) at 64^2, twice
-# the resolution, so textures with detail of a few pixels at 32^2 keep it, with more iterations in both phases.
+# long: for a CPU left running for half an hour to an hour: the quick recipe at 64^2, twice the resolution, so
+# textures with detail of a few pixels at 32^2 keep it, with more iterations in both phases. Its one-pass first
+# frame keeps the noise in the hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew from an
+# almost uniform state into one frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded,
+# the spots appear at random places (README, "Quality figures").
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
@@ -265,6 +268,7 @@ _RGB_LONG = dataclasses.replace(
     phases=(PhaseConfig("global", 500, 1, lr=3e-3), PhaseConfig("global", 4500, 6, lr=1e-3)),
     plateau_patience=300,
     checkpoint_every=50,
+    warmup="seeded",
 )
 
 # direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time
@@ -321,8 +325,8 @@ _SVBRDF_QUICK = dataclasses.replace(
     warmup="direct",
 )
 
-# long: for a CPU left running for about an hour: the quick recipe at twice the resolution (128^2 frames, 64^2 crops)
-# with a third network level, so the receptive field keeps its size relative to the texture.
+# long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
+# first frame and a third network level, so the receptive field keeps its size relative to the texture.
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="long",
@@ -332,6 +336,7 @@ _SVBRDF_LONG = dataclasses.replace(
     phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 4880, 6, fresh_optimizer=True, lr=5e-4)),
     plateau_patience=300,
     checkpoint_every=50,
+    warmup="seeded",
 )
 
 # direct: the zeroth-order model on the quick recipe, with more local iterations. Its init phase is as short as the
