@@ -185,7 +185,7 @@ CASES = {
     ),
     "sample: config with an unknown warm-up": lambda t, r, g: (
         ["sample", _run_copy(t, r, _config_edit(warmup="fast")), "--out", t / "s"],
-        "field 'warmup' must be one of solve, euler, direct, got 'fast'",
+        "field 'warmup' must be one of solve, euler, direct, seeded, got 'fast'",
     ),
     "sample: config with a bad phase": lambda t, r, g: (
         ["sample", _run_copy(t, r, _config_edit(phases=[{"loss": "global"}])), "--out", t / "s"],
