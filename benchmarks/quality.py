@@ -152,7 +152,8 @@ def main() -> None:
             folder = Path(a.out) / f"{name}_framewise"
             shutil.rmtree(folder, ignore_errors=True)
             k = min(a.framewise_frames or len(ex), len(ex))
-            cfg = preset(a.kind, a.preset)  # the baseline optimises the loss the preset trains on
+            # the baseline optimises the loss the measured runs trained on (the preset with its --set overrides)
+            cfg = dataclasses.replace(preset(a.kind, a.preset), **dict(a.set))
             with OutputFolder.open(folder, "baseline") as out:
                 info = framewise(
                     exemplar,

@@ -125,10 +125,8 @@ class RGBVariant(Variant):
         """As every variant's, and no mean-colour or relief weight: they belong to the svBRDF local loss."""
         super().check_config(cfg)
         for name in ("colour_weight", "relief_weight"):
-            if getattr(cfg, name):
-                raise ConfigError(
-                    f"field '{name}' applies to --kind svbrdf only; it must be 0, got {getattr(cfg, name)}"
-                )
+            if value := getattr(cfg, name):
+                raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
