@@ -108,7 +108,7 @@ class TrainConfig:
     brdf: str = "anisotropic"  # or "isotropic" (one roughness channel; the latent has one channel less)
     height_weight: float = 1.0  # init phase: weight of the squared penalty pulling the height map to zero
     colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
-    relief_weight: float = 0.0  # local phase: weight of the height map's variance (a bumpy surface's glints); 0: paper
+    relief_weight: float = 0.0  # local phase: weight of the height's mean squared slope (glints); 0: paper
 
     @property
     def iters(self) -> int:
@@ -385,12 +385,12 @@ def configured(
 
 def with_brdf(cfg: TrainConfig, brdf: str) -> TrainConfig:
     """An svBRDF config with the anisotropic or isotropic model (the latent loses one channel for isotropic)."""
-    from .projection import map_channels
+    from .projection import svbrdf_channels
 
     if cfg.kind != "svbrdf":
         raise ValueError("--brdf applies to --kind svbrdf only")
-    free = cfg.unet.channels - map_channels(cfg.brdf) - 1
-    unet = dataclasses.replace(cfg.unet, channels=map_channels(brdf) + 1 + free)
+    free = cfg.unet.channels - svbrdf_channels(cfg.brdf)
+    unet = dataclasses.replace(cfg.unet, channels=svbrdf_channels(brdf) + free)
     return dataclasses.replace(cfg, brdf=brdf, unet=unet)
 
 

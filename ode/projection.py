@@ -159,8 +159,14 @@ class RGBVariant(Variant):
 
 
 def map_channels(brdf: str) -> int:
-    """Latent channels holding BRDF maps before the height channel: 8 anisotropic, 7 isotropic."""
+    """Latent channels holding BRDF maps before the height channel: 8 anisotropic, 7 isotropic. It is also the
+    height channel's index."""
     return {"anisotropic": 8, "isotropic": 7}[brdf]
+
+
+def svbrdf_channels(brdf: str) -> int:
+    """Latent channels with a meaning (the maps and the height); the rest are free."""
+    return map_channels(brdf) + 1
 
 
 class SVBRDFVariant(Variant):
@@ -172,7 +178,8 @@ class SVBRDFVariant(Variant):
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
     directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
     rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
-    squared distance of their mean colours, and ``relief_weight`` times the height's variance over the latent).
+    squared distance of their mean colours, and ``relief_weight`` times the height's mean squared slope: the tilt
+    of the normals, which makes glints).
     Both average ``crops`` draws."""
 
     features: FeatureNet | None
@@ -203,7 +210,7 @@ class SVBRDFVariant(Variant):
             raise ConfigError(
                 f"crop size {cfg.crop} must be a positive multiple of {m} and at most the frame size {cfg.size}"
             )
-        if cfg.unet.channels < map_channels(cfg.brdf) + 1:
+        if cfg.unet.channels < svbrdf_channels(cfg.brdf):
             raise ConfigError(f"{cfg.unet.channels} latent channels cannot hold the {cfg.brdf} maps and a height")
 
     @classmethod
@@ -238,7 +245,7 @@ class SVBRDFVariant(Variant):
     @classmethod
     def shown_channels(cls, cfg) -> int:
         """The maps and the height."""
-        return map_channels(cfg.brdf) + 1
+        return svbrdf_channels(cfg.brdf)
 
     @classmethod
     def with_size(cls, cfg, size: int):
@@ -273,6 +280,9 @@ class SVBRDFVariant(Variant):
     def appearance(self, model: Model, z: Float[Array, "s s c"]) -> Float[Array, "s s 3"]:
         return self.render(model, z)
 
+    def _height(self, z: Float[Array, "... c"]) -> Float[Array, ...]:
+        return z[..., map_channels(self.brdf)]
+
     def _penalty(self, z) -> Float[Array, ""]:
         return self.penalty_weight * range_penalty_l2(z[..., : map_channels(self.brdf)] * 0.5 + 0.5)
 
@@ -292,7 +302,7 @@ class SVBRDFVariant(Variant):
             return jnp.mean(jnp.square(pred - target[idx]))
 
         err = jnp.mean(jax.vmap(one)(jax.random.split(key, self.crops)))
-        return err + self.height_weight * jnp.mean(jnp.square(z[..., map_channels(self.brdf)]))
+        return err + self.height_weight * jnp.mean(jnp.square(self._height(z)))
 
     def _local_loss(self, model, z, target, key) -> Float[Array, ""]:
         maps = self.maps(z)
@@ -308,7 +318,8 @@ class SVBRDFVariant(Variant):
             return d + self.colour_weight * mean_colour(pred, tgt)
 
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
-        relief = self.relief_weight * jnp.var(z[..., map_channels(self.brdf)])
+        dx, dy = renderer.height_slopes(self._height(z))
+        relief = self.relief_weight * jnp.mean(jnp.square(dx) + jnp.square(dy))
         return jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops))) + relief
 
     def loss(

@@ -22,7 +22,7 @@ from .geometry import (
     pixel_points,
     rotating_lights,
 )
-from .normals import height_to_normal, shading_frame
+from .normals import height_slopes, height_to_normal, shading_frame
 
 __all__ = [
     "ALPHA_MIN",
@@ -35,6 +35,7 @@ __all__ = [
     "crop_points",
     "frame_points",
     "ggx_ndf",
+    "height_slopes",
     "height_to_normal",
     "parse_light",
     "pixel_points",

@@ -84,16 +84,16 @@ def test_local_loss_renders_crops_at_their_true_position():
         v.loss("global", model, z, target, jax.random.PRNGKey(2))
 
 
-def test_relief_weight_adds_the_height_variance_to_the_local_loss_only():
+def test_relief_weight_adds_the_height_slope_energy_to_the_local_loss_only():
     v, key = _variant(full=16, crop=8, crops=2), jax.random.PRNGKey(3)
     relief = dataclasses.replace(v, relief_weight=0.5)
     model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
     target = jax.random.uniform(jax.random.PRNGKey(4), (16, 16, 3))
     z = _latent(8, (0.5, 0.3, 0.2), (0.6, 0.5, 0.4), 0.15, 0.45)
-    bumps = z.at[::2, :, 8].set(1.0).at[1::2, :, 8].set(-1.0)  # height +-1 in rows: variance 1
-    for latent, var in ((z.at[..., 8].set(0.7), 0.0), (bumps, 1.0)):  # a constant offset is no relief
+    ramp = z.at[..., 8].set(0.3 * jnp.arange(8.0))  # slope 0.3 along x; half that in the edge columns
+    for latent, energy in ((z.at[..., 8].set(0.7), 0.0), (ramp, 0.09 * (6 + 2 * 0.25) / 8)):  # an offset is no relief
         plain, with_relief = (float(x.loss("local", model, latent, target, key)) for x in (v, relief))
-        assert with_relief - plain == pytest.approx(0.5 * var, abs=1e-5)
+        assert with_relief - plain == pytest.approx(0.5 * energy, abs=1e-5)
         assert float(relief.loss("init", model, latent, target, key)) == float(
             v.loss("init", model, latent, target, key)
         )
