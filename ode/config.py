@@ -260,12 +260,14 @@ _RGB_QUICK = dataclasses.replace(
 # textures with detail of a few pixels at 32^2 keep it, with more iterations in both phases. Its one-pass first
 # frame keeps the noise in the hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew from an
 # almost uniform state into one frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded,
-# the spots appear at random places (README, "Quality figures").
+# the spots appear at random places (README, "Quality figures"). Its plateau schedule halves down to 5e-5: with
+# quick's floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000 (Gram 0.0135 against 0.0119).
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
     size=64,
     phases=(PhaseConfig("global", 500, 1, lr=3e-3), PhaseConfig("global", 4500, 6, lr=1e-3)),
+    lr_min=5e-5,
     plateau_patience=300,
     checkpoint_every=50,
     warmup="seeded",

@@ -280,7 +280,7 @@ class SVBRDFVariant(Variant):
     def appearance(self, model: Model, z: Float[Array, "s s c"]) -> Float[Array, "s s 3"]:
         return self.render(model, z)
 
-    def _height(self, z: Float[Array, "... c"]) -> Float[Array, ...]:
+    def _height(self, z: Float[Array, "*shape c"]) -> Float[Array, "*shape"]:
         return z[..., map_channels(self.brdf)]
 
     def _penalty(self, z) -> Float[Array, ""]:
