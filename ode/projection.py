@@ -261,7 +261,7 @@ class SVBRDFVariant(Variant):
         mc = map_channels(self.brdf)
         v = z[..., :mc] * 0.5 + 0.5
         rough = v[..., 6:8] if mc == 8 else jnp.concatenate([v[..., 6:7], v[..., 6:7]], axis=-1)
-        return renderer.SvbrdfMaps(v[..., 0:3], v[..., 3:6], rough, z[..., mc])
+        return renderer.SvbrdfMaps(v[..., 0:3], v[..., 3:6], rough, self._height(z))
 
     def maps(self, z: Float[Array, "... c"]) -> renderer.SvbrdfMaps:
         """The maps clipped to their valid ranges: what is rendered and exported."""
