@@ -7,6 +7,7 @@ it trained with.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import types
 import typing
@@ -69,6 +70,10 @@ class PhaseConfig:
     refresh: int = 6  # R; R = 1 supervises only t_S (a warm-up-only phase)
     fresh_optimizer: bool = False  # start the phase with a new optimiser state
     lr: float | None = None  # the phase starts at this learning rate (None: carry on with the schedule)
+    # svBRDF: this phase's crop size and crops per iteration (0: the config's ``crop`` / ``crops``), so crops can
+    # grow from phase to phase (coarse to fine)
+    crop: int = 0
+    crops: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +118,15 @@ class TrainConfig:
     @property
     def iters(self) -> int:
         return sum(p.iters for p in self.phases)
+
+    def at_phase(self, phase: PhaseConfig) -> TrainConfig:
+        """The config as ``phase`` trains it: with that phase's crop size and count where it sets them."""
+        return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops)
+
+    def phase_of(self, it: int) -> PhaseConfig:
+        """The phase iteration ``it`` belongs to (the last one for ``it`` past the end)."""
+        ends = itertools.accumulate(p.iters for p in self.phases)
+        return next((p for p, end in zip(self.phases, ends) if it < end), self.phases[-1])
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -183,7 +197,10 @@ class TrainConfig:
             raise ConfigError(
                 f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}"
             )
-        VARIANTS[self.kind].check_config(self)
+        if any(p.crop < 0 or p.crops < 0 for p in self.phases):
+            raise ConfigError("a phase's 'crop' and 'crops' must be positive, or 0 for the config's")
+        for p in self.phases:
+            VARIANTS[self.kind].check_config(self.at_phase(p))
 
     def with_iters(self, iters: int) -> TrainConfig:
         """Scale every phase so that they add up to ``iters`` (at least one iteration each)."""

@@ -55,11 +55,16 @@ def train_bytes(cfg, size: int | None = None) -> float:
 
     size = size or cfg.size
     variant = VARIANTS[cfg.kind]
-    ode = variant.ode_size(variant.with_size(cfg, size))
+    sized = variant.with_size(cfg, size)
     channels = sum(cfg.unet.widths) + cfg.unet.channels
-    loss_pixels = ode * ode * variant.renders_per_loss(cfg)
     frames = cfg.frames * size * size * 3 * 4 * 2  # the resized stack and its float64 decode
-    return RUNTIME + MARGIN * (ode * ode * channels * PER_CHANNEL_PIXEL + loss_pixels * PER_LOSS_PIXEL + frames)
+
+    def phase_bytes(phase) -> float:  # a phase may set its own crops: the largest one sets the peak
+        at = sized.at_phase(phase)
+        ode = variant.ode_size(at)
+        return ode * ode * channels * PER_CHANNEL_PIXEL + ode * ode * variant.renders_per_loss(at) * PER_LOSS_PIXEL
+
+    return RUNTIME + MARGIN * (max(phase_bytes(p) for p in sized.phases) + frames)
 
 
 def sample_bytes(cfg, size: int, frames: int) -> float:

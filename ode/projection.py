@@ -127,6 +127,8 @@ class RGBVariant(Variant):
         for name in ("colour_weight", "relief_weight"):
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
+        if any(p.crop or p.crops for p in cfg.phases):
+            raise ConfigError("a phase's 'crop' and 'crops' apply to --kind svbrdf only; they must be 0")
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
         return Model(UNet(unet, key=key), {})
@@ -249,9 +251,14 @@ class SVBRDFVariant(Variant):
 
     @classmethod
     def with_size(cls, cfg, size: int):
-        """The config at another frame size, the crop keeping its ratio to the frame (a multiple of the network's)."""
+        """The config at another frame size, each crop keeping its ratio to the frame (a multiple of the network's)."""
         m = cfg.unet.multiple
-        return dataclasses.replace(cfg, size=size, crop=max(m, round(size * cfg.crop / cfg.size / m) * m))
+
+        def scaled(crop: int) -> int:
+            return crop and max(m, round(size * crop / cfg.size / m) * m)
+
+        phases = tuple(dataclasses.replace(p, crop=scaled(p.crop)) for p in cfg.phases)
+        return dataclasses.replace(cfg, size=size, crop=scaled(cfg.crop), phases=phases)
 
     def intensity(self, model: Model) -> Float[Array, ""]:
         return jnp.exp(model.extra["log_intensity"])

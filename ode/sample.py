@@ -17,7 +17,7 @@ from jaxtyping import Array, Float
 
 from ndae import renderer
 
-from .checkpoint import CHECKPOINT, RunError, load_checkpoint, load_config
+from .checkpoint import CHECKPOINT, RunError, checkpoint_iteration, load_checkpoint, load_config
 from .config import TrainConfig
 from .dynamics import make_dynamics
 from .projection import make_variant
@@ -40,7 +40,7 @@ def load_run(run_dir: str | Path, features=None) -> LoadedRun:
     run = Path(run_dir)
     cfg, meta = load_config(run)
     variant = make_variant(cfg, features)
-    like = state_template(variant, cfg, make_optimizer(cfg.lr))
+    like = state_template(variant, cfg, make_optimizer(cfg.lr), checkpoint_iteration(run / CHECKPOINT) or 0)
     header, state = load_checkpoint(run / CHECKPOINT, like)
     return LoadedRun(run, cfg, meta, variant, state["model"], int(header["iter"]))
 

@@ -109,7 +109,8 @@ def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamic
 
 def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> Callable:
     """The inference loss that drives the plateau schedule: one trajectory from fixed noise at t_I, scored at six
-    fixed times in [t_S, t_E] against the frames shown then. ``inference(variant, phase, model)`` returns (loss,
+    fixed times in [t_S, t_E] against the frames shown then. ``inference(variant, phase, model, size)`` (``size``:
+    the phase's ODE size) returns (loss,
     the six appearances (the preview), solver steps)."""
     max_steps = EVAL_STEP_FACTOR * cfg.max_steps
     ts = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
@@ -123,8 +124,7 @@ def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> 
         images = jax.vmap(lambda z: variant.appearance(model, z))(zs)
         return jnp.mean(losses), images, steps, ok
 
-    def inference(variant, phase: str, model) -> tuple[float, np.ndarray, int]:
-        size = variant.ode_size(cfg)
+    def inference(variant, phase: str, model, size: int) -> tuple[float, np.ndarray, int]:
         z0 = variant.noise(jax.random.PRNGKey(cfg.seed + EVAL_NOISE_SEED), size, cfg.unet.channels)
         loss, images, steps, ok = evaluate(
             variant, phase, model, z0, jnp.asarray(ts), targets, jax.random.PRNGKey(cfg.seed + 1)
@@ -135,11 +135,11 @@ def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> 
     return inference
 
 
-def state_template(variant, cfg: TrainConfig, opt) -> dict[str, Any]:
+def state_template(variant, cfg: TrainConfig, opt, it: int = 0) -> dict[str, Any]:
     """A fresh training state (model, optimiser state, online ODE state): the start of a run and the structure a
-    checkpoint is read into."""
+    checkpoint written at iteration ``it`` is read into (its ODE state has the size of the phase that wrote it)."""
     model = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
-    ode_size = variant.ode_size(cfg)
+    ode_size = variant.ode_size(cfg.at_phase(cfg.phase_of(max(it - 1, 0))))
     return {
         "model": model,
         "opt_state": opt.init(eqx.filter(model, eqx.is_inexact_array)),
@@ -229,7 +229,7 @@ class _Loop:
 
     run: Path
     cfg: TrainConfig
-    variant: Any
+    variants: tuple[Any, ...]  # one per phase (a phase may set its own crops)
     opt: optax.GradientTransformation
     step: Callable
     inference: Callable
@@ -238,9 +238,9 @@ class _Loop:
     bounds: np.ndarray  # the first iteration of each phase, and the total
     key: PRNGKeyArray  # iteration i draws from fold_in(key, i)
 
-    def enter_phase(self, p: _Progress, i: int) -> tuple[Any, int]:
-        """The phase of iteration ``i`` and the iteration's index in it; at a phase's first iteration, its own
-        optimiser and learning rate (a new loss starts a new plateau record)."""
+    def enter_phase(self, p: _Progress, i: int) -> tuple[Any, int, int]:
+        """The phase of iteration ``i``, its index and the iteration's index in it; at a phase's first iteration,
+        its own optimiser and learning rate (a new loss starts a new plateau record)."""
         idx = int(np.searchsorted(self.bounds, i, side="right") - 1)
         phase, local = self.cfg.phases[idx], i - int(self.bounds[idx])
         if local == 0:
@@ -249,22 +249,22 @@ class _Loop:
             if phase.lr is not None or phase.fresh_optimizer:
                 p.plateau = Plateau(p.plateau.lr if phase.lr is None else phase.lr, best_iter=i)
             p.set_lr()
-        return phase, local
+        return phase, idx, local
 
     def iteration(self, p: _Progress, i: int) -> dict[str, Any]:
         """One step of Alg. 1 on ``p``; returns the log record."""
-        cfg = self.cfg
-        phase, local = self.enter_phase(p, i)
+        phase, idx, local = self.enter_phase(p, i)
+        cfg, variant = self.cfg.at_phase(phase), self.variants[idx]
         refresh = self.supervision.refresh(phase.refresh)
         k = local % refresh
         nkey, tkey, lkey = jax.random.split(jax.random.fold_in(self.key, i), 3)
         if k == 0:
-            p.z, p.t0 = self.variant.noise(nkey, self.variant.ode_size(cfg), cfg.unet.channels), cfg.t_warmup
+            p.z, p.t0 = variant.noise(nkey, variant.ode_size(cfg), cfg.unet.channels), cfg.t_warmup
         t1, j = self.supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
         tic = time.perf_counter()
         t0, target = jnp.float32(p.t0), self.frames[j]
         model, opt_state, loss, carry, steps, ok = self.step(
-            self.variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey
+            variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey
         )
         loss = float(loss)
         check_solve(ok, steps, cfg.max_steps, p.t0, t1)
@@ -286,7 +286,8 @@ class _Loop:
         }
         p.model, p.opt_state, p.z, p.t0 = model, opt_state, carry, t1
         if (i + 1) % cfg.eval_every == 0 or i + 1 == cfg.iters:
-            rec["eval_loss"], images, rec["eval_steps"] = self.inference(self.variant, phase.loss, p.model)
+            size = variant.ode_size(cfg)
+            rec["eval_loss"], images, rec["eval_steps"] = self.inference(variant, phase.loss, p.model, size)
             if p.plateau.update(rec["eval_loss"], i + 1, cfg.plateau_patience, cfg.lr_min):
                 p.set_lr()
             _preview(images, self.run / "previews" / f"iter_{i + 1:06d}.png")
@@ -336,7 +337,7 @@ def train(
     )
     variant = make_variant(cfg, features)
     opt = make_optimizer(cfg.lr)
-    like = state_template(variant, cfg, opt)
+    like = state_template(variant, cfg, opt, (checkpoint_iteration(run / CHECKPOINT) or 0) if resume else 0)
     run.mkdir(parents=True, exist_ok=True)
     with RunLock(run):  # one trainer per run folder
         remove_stale_temporaries(run)
@@ -346,7 +347,7 @@ def train(
         loop = _Loop(
             run,
             cfg,
-            variant,
+            tuple(make_variant(cfg.at_phase(p), features) for p in cfg.phases),
             opt,
             make_train_step(opt, cfg, dynamics),
             make_inference(cfg, dynamics, exemplar),

@@ -208,3 +208,68 @@ def test_svbrdf_demo_small(tmp_path):
     assert len(video) == 100 and video.shape[2] > video.shape[1]  # exemplar | centre render, side by side
     maps = np.asarray(Image.open(out / "maps_last_frame.png"))
     assert maps.shape == (2 * 16, 2 * (5 * 16 + 4 * 2), 3) and maps.std() > 1  # five map sheets, doubled
+
+
+def _grown_crops_config():
+    """A tiny svBRDF config whose last local phase trains on whole 16^2 frames (one crop) after 8^2 crops."""
+    from ndae.ode.config import PhaseConfig
+
+    return dataclasses.replace(
+        preset("svbrdf", "quick"),
+        size=16,
+        crop=8,
+        crops=2,
+        frames=10,
+        unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
+        phases=(
+            PhaseConfig("init", 2, 1, lr=1e-2),
+            PhaseConfig("local", 3, 3, fresh_optimizer=True, lr=2e-3),
+            PhaseConfig("local", 4, 2, crop=16, crops=1),
+        ),
+        eval_every=3,
+        checkpoint_every=3,
+        features="random",
+    )
+
+
+def test_a_phase_can_grow_the_crops_and_a_run_resumes_inside_it(tmp_path):
+    from conftest import COPPER
+
+    from ndae.ode.memory import train_bytes
+    from ndae.ode.sample import load_run
+    from ndae.ode.train import make_optimizer, state_template, train
+
+    cfg = _grown_crops_config()
+    cfg.check()
+    assert [(cfg.at_phase(p).crop, cfg.at_phase(p).crops) for p in cfg.phases] == [(8, 2), (8, 2), (16, 1)]
+    assert train_bytes(cfg) == train_bytes(dataclasses.replace(cfg, crop=16, crops=1))  # the largest phase
+    assert train_bytes(cfg) > train_bytes(dataclasses.replace(cfg, phases=cfg.phases[:2]))
+    straight = tmp_path / "straight"
+    train(COPPER, straight, cfg, progress=False)
+    a = load_run(straight)
+    # a checkpoint holds the ODE state of the phase that wrote it: at the last phase's first iteration (5) still an
+    # 8^2 crop's, from its second on the whole frame's
+    variant, opt = make_variant(cfg, None), make_optimizer(cfg.lr)
+    assert [state_template(variant, cfg, opt, it)["z"].shape[0] for it in (0, 5, 6, 9)] == [8, 8, 16, 16]
+    split = tmp_path / "split"
+    train(COPPER, split, cfg, progress=False, stop_after=7)  # stopped inside the last phase
+    train(COPPER, split, cfg, progress=False, resume=True)
+    b = load_run(split)
+    assert a.iteration == b.iteration == 9
+    for x, y in zip(jax.tree_util.tree_leaves(a.model), jax.tree_util.tree_leaves(b.model)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    log = [json.loads(line) for line in (split / "log.jsonl").read_text().splitlines()]
+    assert [r["iter"] for r in log] == list(range(9)) and all(np.isfinite(r["loss"]) for r in log)
+    assert [p.crop for p in SVBRDFVariant.with_size(cfg, 32).phases] == [0, 0, 32]
+
+
+def test_a_phase_crop_is_checked():
+    from ndae.ode.config import ConfigError
+
+    cfg = _grown_crops_config()
+    too_big = dataclasses.replace(cfg, phases=(*cfg.phases[:2], dataclasses.replace(cfg.phases[2], crop=32)))
+    with pytest.raises(ConfigError, match="crop size 32 must be .* at most the frame size 16"):
+        too_big.check()
+    rgb = preset("rgb", "quick")
+    with pytest.raises(ConfigError, match="apply to --kind svbrdf only"):
+        dataclasses.replace(rgb, phases=(dataclasses.replace(rgb.phases[0], crop=16),)).check()
