@@ -240,13 +240,13 @@ class _Loop:
 
     def enter_phase(self, p: _Progress, i: int) -> tuple[Any, int, int]:
         """The phase of iteration ``i``, its index and the iteration's index in it; at a phase's first iteration,
-        its own optimiser and learning rate (a new loss starts a new plateau record)."""
+        its own optimiser and learning rate (a new loss, or new crops, start a new plateau record)."""
         idx = int(np.searchsorted(self.bounds, i, side="right") - 1)
         phase, local = self.cfg.phases[idx], i - int(self.bounds[idx])
         if local == 0:
             if phase.fresh_optimizer:
                 p.opt_state = self.opt.init(eqx.filter(p.model, eqx.is_inexact_array))
-            if phase.lr is not None or phase.fresh_optimizer:
+            if phase.lr is not None or phase.fresh_optimizer or phase.crop or phase.crops:
                 p.plateau = Plateau(p.plateau.lr if phase.lr is None else phase.lr, best_iter=i)
             p.set_lr()
         return phase, idx, local
