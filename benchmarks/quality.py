@@ -63,6 +63,18 @@ def _override(text: str) -> tuple[str, object]:
     return key, json.loads(value)
 
 
+def configured(kind: str, preset_name: str, overrides: dict, seed: int = 0) -> TrainConfig:
+    """The preset with ``overrides`` (plain JSON values, so ``phases`` can be a list of phase objects), checked."""
+    cfg = TrainConfig.from_dict({**preset(kind, preset_name).to_dict(), "seed": seed, **overrides})
+    cfg.check()
+    return cfg
+
+
+def _tag(overrides: dict) -> str:
+    """The overrides in a run's name and its table row (a structured value by its field name only)."""
+    return "".join(f" {k}={v}" if not isinstance(v, (list, dict)) else f" {k}=..." for k, v in overrides.items())
+
+
 def train_and_score(
     exemplar: str,
     kind: str,
@@ -73,11 +85,10 @@ def train_and_score(
     features,
     overrides: dict | None = None,
 ) -> tuple[dict, np.ndarray]:
-    cfg = dataclasses.replace(preset(kind, preset_name), seed=seed, **(overrides or {}))
-    cfg.check()
+    cfg = configured(kind, preset_name, overrides or {}, seed)
     if iters:
         cfg = cfg.with_iters(iters)
-    tag = "".join(f"_{k}{v}" for k, v in (overrides or {}).items())
+    tag = _tag(overrides or {}).replace(" ", "_").replace("=", "").replace("...", "")
     run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}{tag}_s{seed}"
     shutil.rmtree(run, ignore_errors=True)
     tic = time.perf_counter()
@@ -91,7 +102,7 @@ def train_and_score(
     ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end).frames
     row = {
         "exemplar": Path(exemplar).stem,
-        "method": f"ndae {kind} {preset_name}" + "".join(f" {k}={v}" for k, v in (overrides or {}).items()),
+        "method": f"ndae {kind} {preset_name}" + _tag(overrides or {}),
         "seed": seed,
         "iters": len(log),
         "train_s": round(train_s, 1),
@@ -116,7 +127,7 @@ def main() -> None:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="override a config field (JSON value), e.g. --set order=0 --set keyframes=5",
+        help="override a config field (JSON value), e.g. --set order=0 --set keyframes=5 or --set phases='[...]'",
     )
     p.add_argument("--framewise", action="store_true", help="also the frame-wise baseline (slow: ~10 min at 32^2)")
     p.add_argument(
@@ -153,7 +164,7 @@ def main() -> None:
             shutil.rmtree(folder, ignore_errors=True)
             k = min(a.framewise_frames or len(ex), len(ex))
             # the baseline optimises the loss the measured runs trained on (the preset with its --set overrides)
-            cfg = dataclasses.replace(preset(a.kind, a.preset), **dict(a.set))
+            cfg = configured(a.kind, a.preset, dict(a.set))
             with OutputFolder.open(folder, "baseline") as out:
                 info = framewise(
                     exemplar,

@@ -7,7 +7,6 @@ it trained with.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import types
 import typing
@@ -123,10 +122,15 @@ class TrainConfig:
         """The config as ``phase`` trains it: with that phase's crop size and count where it sets them."""
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops)
 
-    def phase_of(self, it: int) -> PhaseConfig:
-        """The phase iteration ``it`` belongs to (the last one for ``it`` past the end)."""
-        ends = itertools.accumulate(p.iters for p in self.phases)
-        return next((p for p, end in zip(self.phases, ends) if it < end), self.phases[-1])
+    def locate(self, it: int) -> tuple[int, int]:
+        """The index of the phase iteration ``it`` belongs to and ``it``'s index in that phase (the last phase for
+        ``it`` past the end)."""
+        first = 0
+        for idx, phase in enumerate(self.phases[:-1]):
+            if it < first + phase.iters:
+                return idx, it - first
+            first += phase.iters
+        return len(self.phases) - 1, it - first
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

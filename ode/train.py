@@ -139,7 +139,7 @@ def state_template(variant, cfg: TrainConfig, opt, it: int = 0) -> dict[str, Any
     """A fresh training state (model, optimiser state, online ODE state): the start of a run and the structure a
     checkpoint written at iteration ``it`` is read into (its ODE state has the size of the phase that wrote it)."""
     model = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
-    ode_size = variant.ode_size(cfg.at_phase(cfg.phase_of(max(it - 1, 0))))
+    ode_size = variant.ode_size(cfg.at_phase(cfg.phases[cfg.locate(max(it - 1, 0))[0]]))
     return {
         "model": model,
         "opt_state": opt.init(eqx.filter(model, eqx.is_inexact_array)),
@@ -235,14 +235,13 @@ class _Loop:
     inference: Callable
     supervision: Supervision
     frames: np.ndarray  # numpy: indexing a device array with a new Python int would compile each time
-    bounds: np.ndarray  # the first iteration of each phase, and the total
     key: PRNGKeyArray  # iteration i draws from fold_in(key, i)
 
     def enter_phase(self, p: _Progress, i: int) -> tuple[Any, int, int]:
         """The phase of iteration ``i``, its index and the iteration's index in it; at a phase's first iteration,
         its own optimiser and learning rate (a new loss, or new crops, start a new plateau record)."""
-        idx = int(np.searchsorted(self.bounds, i, side="right") - 1)
-        phase, local = self.cfg.phases[idx], i - int(self.bounds[idx])
+        idx, local = self.cfg.locate(i)
+        phase = self.cfg.phases[idx]
         if local == 0:
             if phase.fresh_optimizer:
                 p.opt_state = self.opt.init(eqx.filter(p.model, eqx.is_inexact_array))
@@ -353,7 +352,6 @@ def train(
             make_inference(cfg, dynamics, exemplar),
             Supervision(exemplar, sparse=cfg.keyframes > 0),
             exemplar.frames,
-            np.cumsum([0] + [p.iters for p in cfg.phases]),
             jax.random.PRNGKey(cfg.seed),
         )
         end = cfg.iters if stop_after is None else min(cfg.iters, stop_after)

@@ -242,6 +242,7 @@ def test_a_phase_can_grow_the_crops_and_a_run_resumes_inside_it(tmp_path):
     cfg = _grown_crops_config()
     cfg.check()
     assert [(cfg.at_phase(p).crop, cfg.at_phase(p).crops) for p in cfg.phases] == [(8, 2), (8, 2), (16, 1)]
+    assert [cfg.locate(it) for it in (0, 1, 2, 4, 5, 8, 12)] == [(0, 0), (0, 1), (1, 0), (1, 2), (2, 0), (2, 3), (2, 7)]
     assert train_bytes(cfg) == train_bytes(dataclasses.replace(cfg, crop=16, crops=1))  # the largest phase
     assert train_bytes(cfg) > train_bytes(dataclasses.replace(cfg, phases=cfg.phases[:2]))
     straight = tmp_path / "straight"
