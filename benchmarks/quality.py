@@ -63,7 +63,7 @@ def _override(text: str) -> tuple[str, object]:
     return key, json.loads(value)
 
 
-def configured(kind: str, preset_name: str, overrides: dict, seed: int = 0) -> TrainConfig:
+def with_overrides(kind: str, preset_name: str, overrides: dict, seed: int = 0) -> TrainConfig:
     """The preset with ``overrides`` (plain JSON values, so ``phases`` can be a list of phase objects), checked."""
     cfg = TrainConfig.from_dict({**preset(kind, preset_name).to_dict(), "seed": seed, **overrides})
     cfg.check()
@@ -85,7 +85,7 @@ def train_and_score(
     features,
     overrides: dict | None = None,
 ) -> tuple[dict, np.ndarray]:
-    cfg = configured(kind, preset_name, overrides or {}, seed)
+    cfg = with_overrides(kind, preset_name, overrides or {}, seed)
     if iters:
         cfg = cfg.with_iters(iters)
     tag = _tag(overrides or {}).replace(" ", "_").replace("=", "").replace("...", "")
@@ -164,7 +164,7 @@ def main() -> None:
             shutil.rmtree(folder, ignore_errors=True)
             k = min(a.framewise_frames or len(ex), len(ex))
             # the baseline optimises the loss the measured runs trained on (the preset with its --set overrides)
-            cfg = configured(a.kind, a.preset, dict(a.set))
+            cfg = with_overrides(a.kind, a.preset, dict(a.set))
             with OutputFolder.open(folder, "baseline") as out:
                 info = framewise(
                     exemplar,
