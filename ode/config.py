@@ -208,10 +208,13 @@ class TrainConfig:
 
     def with_iters(self, iters: int) -> TrainConfig:
         """Scale every phase so that they add up to ``iters`` (at least one iteration each)."""
+        if iters < len(self.phases):
+            raise ConfigError(f"iters must be at least the number of phases ({len(self.phases)}), got {iters}")
         total = self.iters
         phases, left = [], iters
         for i, p in enumerate(self.phases):
-            n = left if i == len(self.phases) - 1 else max(1, round(p.iters * iters / total))
+            after = len(self.phases) - 1 - i  # phases still to come, each keeps at least one iteration
+            n = left if not after else min(max(1, round(p.iters * iters / total)), left - after)
             phases.append(dataclasses.replace(p, iters=n))
             left -= n
         return dataclasses.replace(self, phases=tuple(phases))
@@ -329,8 +332,11 @@ _SVBRDF_PAPER = TrainConfig(
 # frame is the network's output at t_I (warmup "direct") and noise of std 0.5 at t_I starts the maps mostly in
 # range. The init phase is short: its loss (renders of shuffled pixels against shuffled target pixels) is minimised by
 # maps that are the same everywhere, and a first frame computed in one pass can settle there (honeycomb_melting after
-# 1,200 init iterations: one constant frame; ``_SVBRDF_DIRECT`` below). About 8 minutes on 2 cores (README,
-# "Quality figures").
+# 1,200 init iterations: one constant frame; ``_SVBRDF_DIRECT`` below). Coarse to fine: the local phase trains on
+# 32^2 crops, then its last 600 iterations on the whole frame (one 64^2 crop), which alone holds a texture's large
+# shapes and the frame's contrast (watercolor_painting on crops only: its colour path missed, whatever the weights);
+# a whole-frame iteration costs 3.5x a crop one. The colour term keeps the mean colour on the exemplar's path. About
+# 12 minutes on 2 cores (README, "Quality figures").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
@@ -338,7 +344,12 @@ _SVBRDF_QUICK = dataclasses.replace(
     crop=32,
     crops=4,
     unet=UNetConfig(channels=18, widths=(16, 32), attention=False),
-    phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 3480, 6, fresh_optimizer=True, lr=5e-4)),
+    phases=(
+        PhaseConfig("init", 120, 1, lr=2e-3),
+        PhaseConfig("local", 2400, 6, fresh_optimizer=True, lr=5e-4),
+        PhaseConfig("local", 600, 6, crop=64, crops=1),
+    ),
+    colour_weight=1.0,
     lr=2e-3,
     lr_min=1e-4,
     eval_every=50,
@@ -349,7 +360,8 @@ _SVBRDF_QUICK = dataclasses.replace(
 )
 
 # long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
-# first frame and a third network level, so the receptive field keeps its size relative to the texture.
+# first frame and a third network level, so the receptive field keeps its size relative to the texture; on crops
+# only and without the colour term, as measured (a whole 128^2 frame costs 4x a whole 64^2 one: not yet measured).
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="long",
@@ -357,12 +369,14 @@ _SVBRDF_LONG = dataclasses.replace(
     crop=64,
     unet=UNetConfig(channels=18, widths=(16, 32, 64), attention=False),
     phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 4880, 6, fresh_optimizer=True, lr=5e-4)),
+    colour_weight=0.0,
     plateau_patience=300,
     checkpoint_every=50,
     warmup="seeded",
 )
 
-# direct: the zeroth-order model on the quick recipe, with more local iterations. Its init phase is as short as the
+# direct: the zeroth-order model on the quick recipe as it was before coarse to fine (crops only, no colour term),
+# with more local iterations. Its init phase is as short as the
 # quick preset's for the same reason: after the earlier quick preset's 400 init iterations scaled to 1,200,
 # honeycomb_melting was one constant frame at every time; 120 give the average look without that (README, "The
 # direct preset").
@@ -371,6 +385,7 @@ _SVBRDF_DIRECT = dataclasses.replace(
     preset="direct",
     order=0,
     phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 5280, 6, fresh_optimizer=True, lr=5e-4)),
+    colour_weight=0.0,
     checkpoint_every=200,
 )
 

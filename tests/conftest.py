@@ -137,6 +137,7 @@ def svbrdf_run(tmp_path_factory):
         # the paper's warm-up: the Mitsuba parity tests' footprint tolerances were set on this run's maps; the
         # one-pass warm-up's (12 iterations) differ at a few pixels by more (median 0, mean relative 0.23 at t_E)
         warmup="solve",
+        colour_weight=0.0,
     )
     train(COPPER, root / "run", cfg, progress=False)
     return root / "run"

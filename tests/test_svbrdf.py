@@ -274,3 +274,14 @@ def test_a_phase_crop_is_checked():
     rgb = preset("rgb", "quick")
     with pytest.raises(ConfigError, match="apply to --kind svbrdf only"):
         dataclasses.replace(rgb, phases=(dataclasses.replace(rgb.phases[0], crop=16),)).check()
+
+
+def test_iters_scale_every_phase_and_keep_each_one():
+    from ndae.ode.config import ConfigError
+
+    cfg = preset("svbrdf", "quick")
+    assert [p.iters for p in cfg.with_iters(cfg.iters).phases] == [p.iters for p in cfg.phases]
+    assert [p.iters for p in cfg.with_iters(4).phases] == [1, 2, 1]  # rounding alone would leave the last one none
+    assert [p.iters for p in cfg.with_iters(1560).phases] == [60, 1200, 300]
+    with pytest.raises(ConfigError, match=r"iters must be at least the number of phases \(3\), got 2"):
+        cfg.with_iters(2)
