@@ -335,8 +335,9 @@ _SVBRDF_PAPER = TrainConfig(
 # 1,200 init iterations: one constant frame; ``_SVBRDF_DIRECT`` below). Coarse to fine: the local phase trains on
 # 32^2 crops, then its last 600 iterations on the whole frame (one 64^2 crop), which alone holds a texture's large
 # shapes and the frame's contrast (watercolor_painting on crops only: its colour path missed, whatever the weights);
-# a whole-frame iteration costs 3.5x a crop one. The colour term keeps the mean colour on the exemplar's path. About
-# 12 minutes on 2 cores (README, "Quality figures").
+# a whole-frame iteration costs 3.5x a crop one. That phase starts again at 5e-4: at the floor the crops phase ends
+# at, honeycomb_melting's melt still lagged. The colour term keeps the mean colour on the exemplar's path. About
+# 12-13 minutes on 2 cores (README, "Quality figures").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
@@ -347,7 +348,7 @@ _SVBRDF_QUICK = dataclasses.replace(
     phases=(
         PhaseConfig("init", 120, 1, lr=2e-3),
         PhaseConfig("local", 2400, 6, fresh_optimizer=True, lr=5e-4),
-        PhaseConfig("local", 600, 6, crop=64, crops=1),
+        PhaseConfig("local", 600, 6, crop=64, crops=1, lr=5e-4),
     ),
     colour_weight=1.0,
     lr=2e-3,
