@@ -22,7 +22,7 @@ BUNDLED = {
 
 # the demo's training stops here at the latest, so that the whole demo fits 15 min (RGB) / 20 min (svBRDF); the
 # quick RGB preset trains in about 10 min on 2 cores
-DEMO_TRAIN_BUDGET_S = {"rgb": 13 * 60, "svbrdf": 16 * 60}
+DEMO_TRAIN_BUDGET_S = {"rgb": 13 * 60, "svbrdf": 18 * 60}
 DEMO_FPS = 20.0
 
 
