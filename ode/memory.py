@@ -5,7 +5,8 @@ OS minutes later.
 The estimate is a model fitted to peak resident memory measured on CPU (``benchmarks/memory.py`` prints the measured
 peaks next to it): a fixed runtime share, a share per ODE-state pixel proportional to the network's channels
 (activations kept for the backward pass; the UNet's attention is linear in the pixel count, so it is part of this
-share), a share per pixel of the loss images (the feature pyramids) and the exemplar's frames.
+share), a share per pixel of the loss images (the feature pyramids) and the exemplar's frames; a run whose phases
+train at several crop settings compiles a program for each.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 RUNTIME = 1.5e9  # JAX, XLA's compiled code and the Python process
+PROGRAM = 0.15e9  # the compiled code of each further crop setting a run's phases train at (svBRDF coarse to fine)
 PER_CHANNEL_PIXEL = 200.0  # training: bytes per ODE-state pixel and network channel
 PER_LOSS_PIXEL = 9.5e3  # training: bytes per pixel of an image the loss compares (its feature pyramid)
 FORWARD_SHARE = 0.25  # sampling keeps no activations for a backward pass
@@ -64,7 +66,8 @@ def train_bytes(cfg, size: int | None = None) -> float:
         ode = variant.ode_size(at)
         return ode * ode * channels * PER_CHANNEL_PIXEL + ode * ode * variant.renders_per_loss(at) * PER_LOSS_PIXEL
 
-    return RUNTIME + MARGIN * (max(phase_bytes(p) for p in sized.phases) + frames)
+    programs = len({(sized.at_phase(p).crop, sized.at_phase(p).crops) for p in sized.phases})
+    return RUNTIME + PROGRAM * (programs - 1) + MARGIN * (max(phase_bytes(p) for p in sized.phases) + frames)
 
 
 def sample_bytes(cfg, size: int, frames: int) -> float:

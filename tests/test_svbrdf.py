@@ -235,7 +235,7 @@ def _grown_crops_config():
 def test_a_phase_can_grow_the_crops_and_a_run_resumes_inside_it(tmp_path):
     from conftest import COPPER
 
-    from ndae.ode.memory import train_bytes
+    from ndae.ode.memory import PROGRAM, train_bytes
     from ndae.ode.sample import load_run
     from ndae.ode.train import make_optimizer, state_template, train
 
@@ -243,7 +243,8 @@ def test_a_phase_can_grow_the_crops_and_a_run_resumes_inside_it(tmp_path):
     cfg.check()
     assert [(cfg.at_phase(p).crop, cfg.at_phase(p).crops) for p in cfg.phases] == [(8, 2), (8, 2), (16, 1)]
     assert [cfg.locate(it) for it in (0, 1, 2, 4, 5, 8, 12)] == [(0, 0), (0, 1), (1, 0), (1, 2), (2, 0), (2, 3), (2, 7)]
-    assert train_bytes(cfg) == train_bytes(dataclasses.replace(cfg, crop=16, crops=1))  # the largest phase
+    # the largest phase's, with the compiled code of a second crop setting
+    assert train_bytes(cfg) == pytest.approx(train_bytes(dataclasses.replace(cfg, crop=16, crops=1)) + PROGRAM)
     assert train_bytes(cfg) > train_bytes(dataclasses.replace(cfg, phases=cfg.phases[:2]))
     straight = tmp_path / "straight"
     train(COPPER, straight, cfg, progress=False)
