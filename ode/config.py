@@ -337,7 +337,7 @@ _SVBRDF_PAPER = TrainConfig(
 # shapes and the frame's contrast (watercolor_painting on crops only: its colour path missed, whatever the weights);
 # a whole-frame iteration costs 3.5x a crop one. That phase starts again at 5e-4: at the floor the crops phase ends
 # at, honeycomb_melting's melt still lagged. The colour term keeps the mean colour on the exemplar's path. About
-# 12-13 minutes on 2 cores (README, "Quality figures").
+# 13-15 minutes on 2 cores (README, "Quality figures").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
@@ -377,10 +377,9 @@ _SVBRDF_LONG = dataclasses.replace(
 )
 
 # direct: the zeroth-order model on the quick recipe as it was before coarse to fine (crops only, no colour term),
-# with more local iterations. Its init phase is as short as the
-# quick preset's for the same reason: after the earlier quick preset's 400 init iterations scaled to 1,200,
-# honeycomb_melting was one constant frame at every time; 120 give the average look without that (README, "The
-# direct preset").
+# with more local iterations. Its init phase is as short as the quick preset's for the same reason: after the
+# earlier quick preset's 400 init iterations scaled to 1,200, honeycomb_melting was one constant frame at every time;
+# 120 give the average look without that (README, "The direct preset").
 _SVBRDF_DIRECT = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="direct",
