@@ -115,14 +115,11 @@ def trained_run(tmp_path_factory):
     return root / "run", gif
 
 
-@pytest.fixture(scope="session")
-def svbrdf_run(tmp_path_factory):
-    """One tiny trained svBRDF run (both phases) shared by the svBRDF, export and Mitsuba tests."""
-    from ndae.ode.config import PhaseConfig, preset
-    from ndae.ode.train import train
+def tiny_svbrdf_config(**changes):
+    """A tiny svBRDF config (16^2 frames, 8^2 crops x 2, widths 8/16) on the quick preset."""
+    from ndae.ode.config import preset
     from ndae.ode.unet import UNetConfig
 
-    root = tmp_path_factory.mktemp("svbrdf")
     cfg = dataclasses.replace(
         preset("svbrdf", "quick"),
         size=16,
@@ -130,10 +127,22 @@ def svbrdf_run(tmp_path_factory):
         crops=2,
         frames=10,
         unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
+        features="random",
+    )
+    return dataclasses.replace(cfg, **changes)
+
+
+@pytest.fixture(scope="session")
+def svbrdf_run(tmp_path_factory):
+    """One tiny trained svBRDF run (both phases) shared by the svBRDF, export and Mitsuba tests."""
+    from ndae.ode.config import PhaseConfig
+    from ndae.ode.train import train
+
+    root = tmp_path_factory.mktemp("svbrdf")
+    cfg = tiny_svbrdf_config(
         phases=(PhaseConfig("init", 6, 2, lr=1e-2), PhaseConfig("local", 6, 3, fresh_optimizer=True, lr=2e-3)),
         eval_every=6,
         checkpoint_every=6,
-        features="random",
         # the paper's warm-up: the Mitsuba parity tests' footprint tolerances were set on this run's maps; the
         # one-pass warm-up's (12 iterations) differ at a few pixels by more (median 0, mean relative 0.23 at t_E)
         warmup="solve",

@@ -212,15 +212,11 @@ def test_svbrdf_demo_small(tmp_path):
 
 def _grown_crops_config():
     """A tiny svBRDF config whose last local phase trains on whole 16^2 frames (one crop) after 8^2 crops."""
+    from conftest import tiny_svbrdf_config
+
     from ndae.ode.config import PhaseConfig
 
-    return dataclasses.replace(
-        preset("svbrdf", "quick"),
-        size=16,
-        crop=8,
-        crops=2,
-        frames=10,
-        unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
+    return tiny_svbrdf_config(
         phases=(
             PhaseConfig("init", 2, 1, lr=1e-2),
             PhaseConfig("local", 3, 3, fresh_optimizer=True, lr=2e-3),
@@ -228,7 +224,6 @@ def _grown_crops_config():
         ),
         eval_every=3,
         checkpoint_every=3,
-        features="random",
     )
 
 
