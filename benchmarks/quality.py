@@ -89,7 +89,7 @@ def train_and_score(
     if iters:
         cfg = cfg.with_iters(iters)
     tag = _tag(overrides or {}).replace(" ", "_").replace("=", "").replace("...", "")
-    run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}{tag}_s{seed}"
+    run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}{tag}_s{cfg.seed}"
     shutil.rmtree(run, ignore_errors=True)
     tic = time.perf_counter()
     train(exemplar, run, cfg, progress=False, weights=WeightsSource.from_environ(os.environ))
@@ -103,7 +103,7 @@ def train_and_score(
     row = {
         "exemplar": Path(exemplar).stem,
         "method": f"ndae {kind} {preset_name}" + _tag(overrides or {}),
-        "seed": seed,
+        "seed": cfg.seed,
         "iters": len(log),
         "train_s": round(train_s, 1),
         "sample_s": round(time.perf_counter() - tic, 1),
