@@ -61,13 +61,14 @@ def train_bytes(cfg, size: int | None = None) -> float:
     channels = sum(cfg.unet.widths) + cfg.unet.channels
     frames = cfg.frames * size * size * 3 * 4 * 2  # the resized stack and its float64 decode
 
-    def phase_bytes(phase) -> float:  # a phase may set its own crops: the largest one sets the peak
-        at = sized.at_phase(phase)
+    phases = [sized.at_phase(p) for p in sized.phases]  # a phase may set its own crops: the largest sets the peak
+
+    def phase_bytes(at) -> float:
         ode = variant.ode_size(at)
         return ode * ode * channels * PER_CHANNEL_PIXEL + ode * ode * variant.renders_per_loss(at) * PER_LOSS_PIXEL
 
-    programs = len({(sized.at_phase(p).crop, sized.at_phase(p).crops) for p in sized.phases})
-    return RUNTIME + PROGRAM * (programs - 1) + MARGIN * (max(phase_bytes(p) for p in sized.phases) + frames)
+    programs = len({(at.crop, at.crops) for at in phases})
+    return RUNTIME + PROGRAM * (programs - 1) + MARGIN * (max(map(phase_bytes, phases)) + frames)
 
 
 def sample_bytes(cfg, size: int, frames: int) -> float:

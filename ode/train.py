@@ -229,7 +229,8 @@ class _Loop:
 
     run: Path
     cfg: TrainConfig
-    variants: tuple[Any, ...]  # one per phase (a phase may set its own crops)
+    phase_cfgs: tuple[TrainConfig, ...]  # the config as each phase trains it (a phase may set its own crops)
+    variants: tuple[Any, ...]  # one per phase, built from its config
     opt: optax.GradientTransformation
     step: Callable
     inference: Callable
@@ -253,12 +254,13 @@ class _Loop:
     def iteration(self, p: _Progress, i: int) -> dict[str, Any]:
         """One step of Alg. 1 on ``p``; returns the log record."""
         phase, idx, local = self.enter_phase(p, i)
-        cfg, variant = self.cfg.at_phase(phase), self.variants[idx]
+        cfg, variant = self.phase_cfgs[idx], self.variants[idx]
+        size = variant.ode_size(cfg)
         refresh = self.supervision.refresh(phase.refresh)
         k = local % refresh
         nkey, tkey, lkey = jax.random.split(jax.random.fold_in(self.key, i), 3)
         if k == 0:
-            p.z, p.t0 = variant.noise(nkey, variant.ode_size(cfg), cfg.unet.channels), cfg.t_warmup
+            p.z, p.t0 = variant.noise(nkey, size, cfg.unet.channels), cfg.t_warmup
         t1, j = self.supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
         tic = time.perf_counter()
         t0, target = jnp.float32(p.t0), self.frames[j]
@@ -285,7 +287,6 @@ class _Loop:
         }
         p.model, p.opt_state, p.z, p.t0 = model, opt_state, carry, t1
         if (i + 1) % cfg.eval_every == 0 or i + 1 == cfg.iters:
-            size = variant.ode_size(cfg)
             rec["eval_loss"], images, rec["eval_steps"] = self.inference(variant, phase.loss, p.model, size)
             if p.plateau.update(rec["eval_loss"], i + 1, cfg.plateau_patience, cfg.lr_min):
                 p.set_lr()
@@ -343,10 +344,12 @@ def train(
         start, state = _Progress.start(run, like, cfg, resume)
         write_json(run / CONFIG, _run_meta(cfg, exemplar_path, features, whole, exemplar))
         dynamics = make_dynamics(cfg)
+        phase_cfgs = tuple(cfg.at_phase(p) for p in cfg.phases)
         loop = _Loop(
             run,
             cfg,
-            tuple(make_variant(cfg.at_phase(p), features) for p in cfg.phases),
+            phase_cfgs,
+            tuple(make_variant(c, features) for c in phase_cfgs),
             opt,
             make_train_step(opt, cfg, dynamics),
             make_inference(cfg, dynamics, exemplar),
