@@ -73,6 +73,10 @@ class PhaseConfig:
     # grow from phase to phase (coarse to fine)
     crop: int = 0
     crops: int = 0
+    # svBRDF local loss: this phase's mean-colour and relief weights (None: the config's), so a term can weigh only
+    # where it helps (relief on whole frames, not on crops)
+    colour_weight: float | None = None
+    relief_weight: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,8 +123,10 @@ class TrainConfig:
         return sum(p.iters for p in self.phases)
 
     def at_phase(self, phase: PhaseConfig) -> TrainConfig:
-        """The config as ``phase`` trains it: with that phase's crop size and count where it sets them."""
-        return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops)
+        """The config as ``phase`` trains it: with that phase's crop size and count and loss weights where it sets
+        them."""
+        weights = {n: w for n in ("colour_weight", "relief_weight") if (w := getattr(phase, n)) is not None}
+        return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
 
     def locate(self, it: int) -> tuple[int, int]:
         """The index of the phase iteration ``it`` belongs to and ``it``'s index in that phase (the last phase for
@@ -189,6 +195,10 @@ class TrainConfig:
         for name in ("penalty_weight", "kinetic", "height_weight", "colour_weight", "relief_weight"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
+        for i, p in enumerate(self.phases):
+            for name in ("colour_weight", "relief_weight"):
+                if (w := getattr(p, name)) is not None and w < 0:
+                    raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
         if self.order not in (0, 1):
             raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
         if self.order == 0 and self.kinetic:

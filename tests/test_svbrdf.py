@@ -272,6 +272,25 @@ def test_a_phase_crop_is_checked():
         dataclasses.replace(rgb, phases=(dataclasses.replace(rgb.phases[0], crop=16),)).check()
 
 
+def test_a_phase_can_set_its_own_loss_weights():
+    from ndae.ode.config import ConfigError, TrainConfig
+
+    base = _grown_crops_config()
+    last = dataclasses.replace(base.phases[2], relief_weight=0.3, colour_weight=0.0)
+    cfg = TrainConfig.from_dict({**dataclasses.replace(base, phases=(*base.phases[:2], last)).to_dict()})
+    cfg.check()
+    weights = [(c.colour_weight, c.relief_weight) for c in map(cfg.at_phase, cfg.phases)]
+    assert weights == [(1.0, 0.0), (1.0, 0.0), (0.0, 0.3)]  # None: the config's
+    variant = make_variant(cfg.at_phase(cfg.phases[2]), None)
+    assert (variant.colour_weight, variant.relief_weight) == (0.0, 0.3)
+    negative = dataclasses.replace(cfg, phases=(*cfg.phases[:2], dataclasses.replace(last, relief_weight=-1.0)))
+    with pytest.raises(ConfigError, match=r"field 'phases\[2\]\.relief_weight' must not be negative, got -1.0"):
+        negative.check()
+    rgb = preset("rgb", "quick")
+    with pytest.raises(ConfigError, match="'relief_weight' applies to --kind svbrdf only"):
+        dataclasses.replace(rgb, phases=(dataclasses.replace(rgb.phases[0], relief_weight=0.1),)).check()
+
+
 def test_iters_scale_every_phase_and_keep_each_one():
     from ndae.ode.config import ConfigError
 
