@@ -371,16 +371,20 @@ _SVBRDF_QUICK = dataclasses.replace(
 )
 
 # long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
-# first frame and a third network level, so the receptive field keeps its size relative to the texture; on crops
-# only and without the colour term, as measured (a whole 128^2 frame costs 4x a whole 64^2 one: not yet measured).
+# first frame and a third network level, so the receptive field keeps its size relative to the texture; coarse to
+# fine as the quick preset, its last 600 local iterations on the whole 128^2 frame (3.4x a crop iteration's cost).
+# About an hour on 2 cores (README, "Quality figures").
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="long",
     size=128,
     crop=64,
     unet=UNetConfig(channels=18, widths=(16, 32, 64), attention=False),
-    phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 4880, 6, fresh_optimizer=True, lr=5e-4)),
-    colour_weight=0.0,
+    phases=(
+        PhaseConfig("init", 120, 1, lr=2e-3),
+        PhaseConfig("local", 3800, 6, fresh_optimizer=True, lr=5e-4),
+        PhaseConfig("local", 600, 6, crop=128, crops=1, lr=5e-4),
+    ),
     plateau_patience=300,
     checkpoint_every=50,
     warmup="seeded",

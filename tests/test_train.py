@@ -244,7 +244,7 @@ def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
     assert long.size == 2 * quick.size and long.crop == 2 * quick.crop
     assert VARIANTS[kind].ode_size(long) % long.unet.multiple == 0
     assert (quick.warmup, long.warmup) == ("direct", "seeded") and long.order == quick.order == 1
-    crops_only = [p.loss for p in quick.phases if not p.crop]  # svBRDF quick ends on whole frames, long does not
-    assert long.iters > quick.iters and [p.loss for p in long.phases] == crops_only
+    assert long.iters > quick.iters and [p.loss for p in long.phases] == [p.loss for p in quick.phases]
+    assert [p.crop and p.crop * 2 for p in quick.phases] == [p.crop for p in long.phases]  # svBRDF: whole frames last
     same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops")
     assert all(getattr(long, f) == getattr(quick, f) for f in same)
