@@ -73,8 +73,8 @@ class PhaseConfig:
     # grow from phase to phase (coarse to fine)
     crop: int = 0
     crops: int = 0
-    # svBRDF local loss: this phase's mean-colour and relief weights (None: the config's), so a term can weigh only
-    # where it helps (relief on whole frames, not on crops)
+    # svBRDF local loss: this phase's mean-colour and relief weights (None: the config's), so a term can weigh in
+    # one phase only (e.g. on whole frames and not on crops)
     colour_weight: float | None = None
     relief_weight: float | None = None
 

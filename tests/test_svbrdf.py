@@ -277,7 +277,7 @@ def test_a_phase_can_set_its_own_loss_weights():
 
     base = _grown_crops_config()
     last = dataclasses.replace(base.phases[2], relief_weight=0.3, colour_weight=0.0)
-    cfg = TrainConfig.from_dict({**dataclasses.replace(base, phases=(*base.phases[:2], last)).to_dict()})
+    cfg = TrainConfig.from_dict(dataclasses.replace(base, phases=(*base.phases[:2], last)).to_dict())  # JSON
     cfg.check()
     weights = [(c.colour_weight, c.relief_weight) for c in map(cfg.at_phase, cfg.phases)]
     assert weights == [(1.0, 0.0), (1.0, 0.0), (0.0, 0.3)]  # None: the config's
