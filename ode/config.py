@@ -60,6 +60,10 @@ def _typed(tp: Any, v: Any, name: str) -> Any:
     raise ConfigError(f"field '{name}' must be {kind}, got {v!r}"[:200])
 
 
+# the svBRDF local loss's term weights: config fields that a phase may also set for itself
+LOSS_WEIGHTS = ("colour_weight", "relief_weight")
+
+
 @dataclasses.dataclass(frozen=True)
 class PhaseConfig:
     """One training phase: its loss, iteration count and refresh rate R (paper Alg. 1)."""
@@ -125,7 +129,7 @@ class TrainConfig:
     def at_phase(self, phase: PhaseConfig) -> TrainConfig:
         """The config as ``phase`` trains it: with that phase's crop size and count and loss weights where it sets
         them."""
-        weights = {n: w for n in ("colour_weight", "relief_weight") if (w := getattr(phase, n)) is not None}
+        weights = {n: w for n in LOSS_WEIGHTS if (w := getattr(phase, n)) is not None}
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
 
     def locate(self, it: int) -> tuple[int, int]:
@@ -192,11 +196,11 @@ class TrainConfig:
                 raise ConfigError(f"field '{name}' must be positive, got {v!r}")
         if not self.unet.widths or any(p.lr is not None and not p.lr > 0 for p in self.phases):
             raise ConfigError("field 'unet.widths' must list at least one width, and a phase's lr must be positive")
-        for name in ("penalty_weight", "kinetic", "height_weight", "colour_weight", "relief_weight"):
+        for name in ("penalty_weight", "kinetic", "height_weight", *LOSS_WEIGHTS):
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
         for i, p in enumerate(self.phases):
-            for name in ("colour_weight", "relief_weight"):
+            for name in LOSS_WEIGHTS:
                 if (w := getattr(p, name)) is not None and w < 0:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
         if self.order not in (0, 1):

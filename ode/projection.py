@@ -19,7 +19,7 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from ndae import renderer
 
-from .config import ConfigError
+from .config import LOSS_WEIGHTS, ConfigError
 from .features import FeatureNet
 from .losses import LOSSES, mean_colour, range_penalty_l1, range_penalty_l2
 from .unet import UNet, UNetConfig
@@ -124,7 +124,7 @@ class RGBVariant(Variant):
     def check_config(cls, cfg) -> None:
         """As every variant's, and no mean-colour or relief weight: they belong to the svBRDF local loss."""
         super().check_config(cfg)
-        for name in ("colour_weight", "relief_weight"):
+        for name in LOSS_WEIGHTS:
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
         if any(p.crop or p.crops for p in cfg.phases):
