@@ -61,7 +61,7 @@ def _typed(tp: Any, v: Any, name: str) -> Any:
 
 
 # the svBRDF local loss's term weights: config fields that a phase may also set for itself
-LOSS_WEIGHTS = ("colour_weight", "relief_weight")
+LOSS_WEIGHTS = ("colour_weight", "palette_weight", "relief_weight")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,9 +77,10 @@ class PhaseConfig:
     # grow from phase to phase (coarse to fine)
     crop: int = 0
     crops: int = 0
-    # svBRDF local loss: this phase's mean-colour and relief weights (None: the config's), so a term can weigh in
-    # one phase only (e.g. on whole frames and not on crops)
+    # svBRDF local loss: this phase's mean-colour, palette and relief weights (None: the config's), so a term can
+    # weigh in one phase only (e.g. on whole frames and not on crops)
     colour_weight: float | None = None
+    palette_weight: float | None = None
     relief_weight: float | None = None
 
 
@@ -120,6 +121,7 @@ class TrainConfig:
     brdf: str = "anisotropic"  # or "isotropic" (one roughness channel; the latent has one channel less)
     height_weight: float = 1.0  # init phase: weight of the squared penalty pulling the height map to zero
     colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
+    palette_weight: float = 0.0  # local phase: weight of the SWD of the crop's colours (losses.palette); 0: paper
     relief_weight: float = 0.0  # local phase: weight of the height's mean squared slope (glints); 0: paper
 
     @property

@@ -53,6 +53,12 @@ def mean_colour(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"]) -> Float[A
     return jnp.sum(jnp.square(x.mean(axis=(0, 1)) - y.mean(axis=(0, 1))))
 
 
+def palette(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"], key: PRNGKeyArray) -> Float[Array, ""]:
+    """SWD of the pixels' colours alone: the joint colour distribution, which the texture distance weighs as one
+    layer of many (a render can hold colours its crop has nowhere, e.g. tinted glints, at little cost there)."""
+    return sliced_wasserstein_layer(x, y, key)
+
+
 LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss}
 
 

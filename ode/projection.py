@@ -21,7 +21,7 @@ from ndae import renderer
 
 from .config import LOSS_WEIGHTS, ConfigError
 from .features import FeatureNet
-from .losses import LOSSES, mean_colour, range_penalty_l1, range_penalty_l2
+from .losses import LOSSES, mean_colour, palette, range_penalty_l1, range_penalty_l2
 from .unet import UNet, UNetConfig
 
 CENTRE_LIGHT = renderer.LIGHTS["centre"]  # the capture flash, next to the lens
@@ -122,7 +122,7 @@ class RGBVariant(Variant):
 
     @classmethod
     def check_config(cls, cfg) -> None:
-        """As every variant's, and no mean-colour or relief weight: they belong to the svBRDF local loss."""
+        """As every variant's, and no mean-colour, palette or relief weight: they belong to the svBRDF local loss."""
         super().check_config(cfg)
         for name in LOSS_WEIGHTS:
             if value := getattr(cfg, name):
@@ -180,8 +180,8 @@ class SVBRDFVariant(Variant):
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
     directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
     rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
-    squared distance of their mean colours, and ``relief_weight`` times the height's mean squared slope: the tilt
-    of the normals, which makes glints).
+    squared distance of their mean colours, ``palette_weight`` times the SWD of their colours, and
+    ``relief_weight`` times the height's mean squared slope: the tilt of the normals, which makes glints).
     Both average ``crops`` draws."""
 
     features: FeatureNet | None
@@ -193,6 +193,7 @@ class SVBRDFVariant(Variant):
     penalty_weight: float = eqx.field(static=True, default=100.0)
     height_weight: float = eqx.field(static=True, default=1.0)
     colour_weight: float = eqx.field(static=True, default=0.0)
+    palette_weight: float = eqx.field(static=True, default=0.0)
     relief_weight: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
@@ -227,6 +228,7 @@ class SVBRDFVariant(Variant):
             penalty_weight=cfg.penalty_weight,
             height_weight=cfg.height_weight,
             colour_weight=cfg.colour_weight,
+            palette_weight=cfg.palette_weight,
             relief_weight=cfg.relief_weight,
             noise_std=cfg.noise_std,
         )
@@ -322,7 +324,8 @@ class SVBRDFVariant(Variant):
             pred = renderer.render(maps, points, CENTRE_LIGHT, self.intensity(model))
             tgt = jax.lax.dynamic_slice(target, (row, col, 0), (c, c, 3))
             d = LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
-            return d + self.colour_weight * mean_colour(pred, tgt)
+            d = d + self.colour_weight * mean_colour(pred, tgt)
+            return d + (self.palette_weight * palette(pred, tgt, jax.random.fold_in(kd, 1)) if self.palette_weight else 0.0)
 
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
         dx, dy = renderer.height_slopes(self._height(z))

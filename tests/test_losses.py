@@ -10,6 +10,7 @@ from ndae.ode.losses import (
     gram,
     gram_loss,
     mean_colour,
+    palette,
     range_penalty_l1,
     range_penalty_l2,
     sliced_wasserstein,
@@ -67,3 +68,17 @@ def test_mean_colour_sees_only_the_mean():
     shuffled = jax.random.permutation(jax.random.PRNGKey(1), x.reshape(-1, 3)).reshape(4, 16, 3)
     np.testing.assert_allclose(mean_colour(x, shuffled), 0.0, atol=1e-10)  # any arrangement, any size
     np.testing.assert_allclose(mean_colour(x, x + jnp.array([0.1, -0.2, 0.0])), 0.05, rtol=1e-5)
+
+
+def test_palette_sees_the_colours_and_not_their_arrangement():
+    key = jax.random.PRNGKey(2)
+    x = jax.random.uniform(jax.random.PRNGKey(0), (8, 8, 3))
+    shuffled = jax.random.permutation(jax.random.PRNGKey(1), x.reshape(-1, 3)).reshape(8, 8, 3)
+    np.testing.assert_allclose(palette(x, shuffled, key), 0.0, atol=1e-10)
+    # black and white against grey: the same mean colour, none of the same colours
+    black_white = jnp.concatenate([jnp.zeros((4, 8, 3)), jnp.ones((4, 8, 3))])
+    grey = jnp.full((8, 8, 3), 0.5)
+    assert float(mean_colour(black_white, grey)) == 0.0
+    dirs = jax.random.normal(key, (3, 3))
+    dirs = dirs / jnp.linalg.norm(dirs, axis=0, keepdims=True)  # the SWD's three unit directions
+    np.testing.assert_allclose(palette(black_white, grey, key), jnp.mean(jnp.square(0.5 * dirs.sum(0))), rtol=1e-5)

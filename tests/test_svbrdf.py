@@ -99,6 +99,23 @@ def test_relief_weight_adds_the_height_slope_energy_to_the_local_loss_only():
         )
 
 
+def test_palette_weight_adds_the_colour_distance_of_each_crop_to_the_local_loss_only():
+    v, key = _variant(full=16, crop=16, crops=1), jax.random.PRNGKey(3)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    z = _latent(16, (0.5, 0.3, 0.2), (0.1, 0.1, 0.1), 0.3, 0.3)
+    render = v.render(model, z)
+    shuffled = jax.random.permutation(jax.random.PRNGKey(5), render.reshape(-1, 3)).reshape(render.shape)
+    tinted = jnp.clip(render * jnp.array([1.0, 1.0, 0.3]), 0.0, 1.0)
+    for target, zero in ((shuffled, True), (tinted, False)):  # the whole frame is the one crop: no position drawn
+        gap = float(dataclasses.replace(v, palette_weight=2.0).loss("local", model, z, target, key)) - float(
+            v.loss("local", model, z, target, key)
+        )
+        assert gap == pytest.approx(0.0, abs=1e-6) if zero else gap > 1e-4
+        assert float(dataclasses.replace(v, palette_weight=2.0).loss("init", model, z, target, key)) == float(
+            v.loss("init", model, z, target, key)
+        )
+
+
 def test_config_checks_and_isotropic_preset():
     cfg = preset("svbrdf", "paper")
     assert (cfg.size, cfg.crop, cfg.crops, cfg.unet.channels, cfg.t_warmup, cfg.t_end) == (256, 128, 36, 18, -2.0, 10.0)
@@ -120,9 +137,10 @@ def test_config_checks_and_isotropic_preset():
         with_brdf(preset("rgb", "quick"), "isotropic")
     with pytest.raises(ValueError, match="field 'colour_weight' applies to --kind svbrdf only"):
         dataclasses.replace(preset("rgb", "quick"), colour_weight=1.0).check()
-    with pytest.raises(ValueError, match="field 'relief_weight' applies to --kind svbrdf only"):
-        dataclasses.replace(preset("rgb", "quick"), relief_weight=1.0).check()
-    dataclasses.replace(cfg, colour_weight=1.0, relief_weight=1.0).check()  # the svBRDF local loss takes both
+    for name in ("relief_weight", "palette_weight"):
+        with pytest.raises(ValueError, match=f"field '{name}' applies to --kind svbrdf only"):
+            dataclasses.replace(preset("rgb", "quick"), **{name: 1.0}).check()
+    dataclasses.replace(cfg, colour_weight=1.0, palette_weight=1.0, relief_weight=1.0).check()  # svBRDF takes all
 
 
 def test_training_runs_both_phases_and_learns_the_intensity(svbrdf_run):
@@ -276,13 +294,13 @@ def test_a_phase_can_set_its_own_loss_weights():
     from ndae.ode.config import ConfigError, TrainConfig
 
     base = _grown_crops_config()
-    last = dataclasses.replace(base.phases[2], relief_weight=0.3, colour_weight=0.0)
+    last = dataclasses.replace(base.phases[2], relief_weight=0.3, colour_weight=0.0, palette_weight=0.5)
     cfg = TrainConfig.from_dict(dataclasses.replace(base, phases=(*base.phases[:2], last)).to_dict())  # JSON
     cfg.check()
-    weights = [(c.colour_weight, c.relief_weight) for c in map(cfg.at_phase, cfg.phases)]
-    assert weights == [(1.0, 0.0), (1.0, 0.0), (0.0, 0.3)]  # None: the config's
+    weights = [(c.colour_weight, c.palette_weight, c.relief_weight) for c in map(cfg.at_phase, cfg.phases)]
+    assert weights == [(1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.5, 0.3)]  # None: the config's
     variant = make_variant(cfg.at_phase(cfg.phases[2]), None)
-    assert (variant.colour_weight, variant.relief_weight) == (0.0, 0.3)
+    assert (variant.colour_weight, variant.palette_weight, variant.relief_weight) == (0.0, 0.5, 0.3)
     negative = dataclasses.replace(cfg, phases=(*cfg.phases[:2], dataclasses.replace(last, relief_weight=-1.0)))
     with pytest.raises(ConfigError, match=r"field 'phases\[2\]\.relief_weight' must not be negative, got -1.0"):
         negative.check()
