@@ -325,7 +325,9 @@ class SVBRDFVariant(Variant):
             tgt = jax.lax.dynamic_slice(target, (row, col, 0), (c, c, 3))
             d = LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
             d = d + self.colour_weight * mean_colour(pred, tgt)
-            return d + (self.palette_weight * palette(pred, tgt, jax.random.fold_in(kd, 1)) if self.palette_weight else 0.0)
+            if self.palette_weight:  # its own directions, so the other terms draw what they drew without it
+                d = d + self.palette_weight * palette(pred, tgt, jax.random.fold_in(kd, 1))
+            return d
 
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
         dx, dy = renderer.height_slopes(self._height(z))
