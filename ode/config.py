@@ -123,6 +123,8 @@ class TrainConfig:
     colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
     palette_weight: float = 0.0  # local phase: weight of the SWD of the crop's colours (losses.palette); 0: paper
     relief_weight: float = 0.0  # local phase: weight of the height's mean squared slope (glints); 0: paper
+    vignetting: float = 0.0  # the capture camera's fall-off cos^k of the ray's angle in renders compared with the
+    # exemplar (renderer.vignette; 4: a thin lens's natural vignetting); 0: paper, none
 
     @property
     def iters(self) -> int:
@@ -198,7 +200,7 @@ class TrainConfig:
                 raise ConfigError(f"field '{name}' must be positive, got {v!r}")
         if not self.unet.widths or any(p.lr is not None and not p.lr > 0 for p in self.phases):
             raise ConfigError("field 'unet.widths' must list at least one width, and a phase's lr must be positive")
-        for name in ("penalty_weight", "kinetic", "height_weight", *LOSS_WEIGHTS):
+        for name in ("penalty_weight", "kinetic", "height_weight", "vignetting", *LOSS_WEIGHTS):
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
         for i, p in enumerate(self.phases):

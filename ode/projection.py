@@ -122,9 +122,10 @@ class RGBVariant(Variant):
 
     @classmethod
     def check_config(cls, cfg) -> None:
-        """As every variant's, and no mean-colour, palette or relief weight: they belong to the svBRDF local loss."""
+        """As every variant's, and no mean-colour, palette or relief weight (they belong to the svBRDF local loss) and
+        no vignetting (the flash render's)."""
         super().check_config(cfg)
-        for name in LOSS_WEIGHTS:
+        for name in (*LOSS_WEIGHTS, "vignetting"):
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
         if any(p.crop or p.crops for p in cfg.phases):
@@ -174,7 +175,8 @@ def svbrdf_channels(brdf: str) -> int:
 class SVBRDFVariant(Variant):
     """C = 9 + 9 channels (8 + 9 isotropic): channels 0-7 in [-1, 1] -> [0, 1] are diffuse RGB, specular RGB,
     roughness u, v (one roughness isotropic); the next is a raw height map; the rest are free. Appearance = flash
-    render of the maps with a learned light intensity (``model.extra['log_intensity']``).
+    render of the maps with a learned light intensity (``model.extra['log_intensity']``), recorded through the
+    capture camera's vignetting cos^``vignetting`` (0: none, the paper's).
 
     The ODE runs at ``crop`` size while exemplar frames are ``full`` size. Losses: ``init`` compares renders of the
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
@@ -195,6 +197,7 @@ class SVBRDFVariant(Variant):
     colour_weight: float = eqx.field(static=True, default=0.0)
     palette_weight: float = eqx.field(static=True, default=0.0)
     relief_weight: float = eqx.field(static=True, default=0.0)
+    vignetting: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
     phases: ClassVar[tuple[str, ...]] = ("init", "local")
@@ -230,6 +233,7 @@ class SVBRDFVariant(Variant):
             colour_weight=cfg.colour_weight,
             palette_weight=cfg.palette_weight,
             relief_weight=cfg.relief_weight,
+            vignetting=cfg.vignetting,
             noise_std=cfg.noise_std,
         )
 
@@ -283,8 +287,10 @@ class SVBRDFVariant(Variant):
         )
 
     def render(self, model: Model, z: Float[Array, "s s c"], light=CENTRE_LIGHT) -> Float[Array, "s s 3"]:
-        """The latent seen as a whole frame of its own size under a flash at ``light`` (x, y)."""
-        return renderer.render(self.maps(z), renderer.frame_points(z.shape[0]), light, self.intensity(model))
+        """The latent seen as a whole frame of its own size under a flash at ``light`` (x, y), through the capture
+        camera (its vignetting): what is compared with the exemplar's photographs."""
+        points = renderer.frame_points(z.shape[0])
+        return renderer.render(self.maps(z), points, light, self.intensity(model), vignetting=self.vignetting)
 
     def appearance(self, model: Model, z: Float[Array, "s s c"]) -> Float[Array, "s s 3"]:
         return self.render(model, z)
@@ -307,7 +313,8 @@ class SVBRDFVariant(Variant):
             points = renderer.pixel_points(
                 self.full, (idx // self.full).astype(jnp.float32), (idx % self.full).astype(jnp.float32)
             )
-            pred = renderer.tonemap(renderer.shade(maps, flat, points, light, self.intensity(model)))
+            linear = renderer.shade(maps, flat, points, light, self.intensity(model))
+            pred = renderer.tonemap(linear * renderer.vignette(points, self.vignetting)[:, None])
             return jnp.mean(jnp.square(pred - target[idx]))
 
         err = jnp.mean(jax.vmap(one)(jax.random.split(key, self.crops)))
@@ -321,7 +328,7 @@ class SVBRDFVariant(Variant):
             kp, kd = jax.random.split(k)
             row, col = jax.random.randint(kp, (2,), 0, self.full - c + 1)
             points = renderer.crop_points(self.full, c, row.astype(jnp.float32), col.astype(jnp.float32))
-            pred = renderer.render(maps, points, CENTRE_LIGHT, self.intensity(model))
+            pred = renderer.render(maps, points, CENTRE_LIGHT, self.intensity(model), vignetting=self.vignetting)
             tgt = jax.lax.dynamic_slice(target, (row, col, 0), (c, c, 3))
             d = LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
             d = d + self.colour_weight * mean_colour(pred, tgt)

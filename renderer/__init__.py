@@ -11,7 +11,7 @@ renderer").
 
 from .brdf import ALPHA_MIN, cook_torrance, ggx_ndf, schlick_fresnel, smith_g1
 from .description import describe
-from .flash import SvbrdfMaps, render, shade, tonemap
+from .flash import SvbrdfMaps, render, shade, tonemap, vignette
 from .geometry import (
     HALF_EXTENT,
     LIGHTS,
@@ -46,4 +46,5 @@ __all__ = [
     "shading_frame",
     "smith_g1",
     "tonemap",
+    "vignette",
 ]

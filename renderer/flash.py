@@ -1,5 +1,6 @@
 """Flash rendering of svBRDF maps (docs/method.md): pixel = f(wi, wo) cos_i I / d^2 for a point light of intensity I
-at (x, y, 1), seen from the pinhole at (0, 0, 1); then tone mapping clip(., 1e-6, 1)^(1/2.2).
+at (x, y, 1), seen from the pinhole at (0, 0, 1), optionally times the camera's vignetting cos^k of the ray's angle;
+then tone mapping clip(., 1e-6, 1)^(1/2.2).
 
 ``shade`` works on any batch of surface points (a frame, a crop at its true position, shuffled pixels), so one
 function serves the centre render, novel flashes, the crop loss and the shuffled-pixel init loss."""
@@ -74,13 +75,26 @@ def tonemap(x: ArrayLike) -> Array:
     return jnp.power(jnp.clip(x, 1e-6, 1.0), 1.0 / 2.2)
 
 
+def vignette(points: Float[Array, "... 2"], power: float) -> Float[Array, ...]:
+    """The capture camera's fall-off cos^power of the angle between a point's ray and the optical axis (4: a thin
+    lens's natural vignetting). It scales what the camera records, not the surface's radiance: 0 (the paper's) is 1
+    everywhere."""
+    if not power:
+        return jnp.ones(points.shape[:-1], points.dtype)
+    cos2 = CAMERA[2] ** 2 / (CAMERA[2] ** 2 + jnp.sum(jnp.square(points - jnp.asarray(CAMERA[:2])), axis=-1))
+    return jnp.power(cos2, 0.5 * power)
+
+
 def render(
     maps: SvbrdfMaps,
     points: Float[Array, "h w 2"],
     light: Float[Array, " 2"] | tuple[SupportsFloat, SupportsFloat],
     intensity: ArrayLike,
     flat: bool = False,
+    vignetting: float = 0.0,
 ) -> Float[Array, "h w 3"]:
-    """Tone-mapped flash render of (h, w) maps at the given pixel centres; ``flat`` ignores the height."""
+    """Tone-mapped flash render of (h, w) maps at the given pixel centres; ``flat`` ignores the height;
+    ``vignetting``: the camera's fall-off power (:func:`vignette`)."""
     n = jnp.zeros_like(maps.diffuse).at[..., 2].set(1.0) if flat else maps.normal()
-    return tonemap(shade(maps, n, points, jnp.asarray(light, points.dtype), intensity))
+    linear = shade(maps, n, points, jnp.asarray(light, points.dtype), intensity)
+    return tonemap(linear * vignette(points, vignetting)[..., None])

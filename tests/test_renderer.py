@@ -128,6 +128,24 @@ def test_lambertian_pixel_under_colocated_light():
     assert float(img[4, 4, 1]) == pytest.approx(albedo / np.pi * intensity, rel=1e-6)
 
 
+def test_vignetting_scales_the_recorded_light_by_cos_k_of_the_ray_angle():
+    """The camera's fall-off multiplies the linear pixel (before tone mapping): cos^4 of the angle between the
+    pixel's ray and the optical axis at k = 4, none at k = 0, the surface's shading unchanged."""
+    size, maps = 9, _maps(9, 9, diffuse=0.3, specular=0.0)
+    p = np.asarray(r.frame_points(size))
+    cos2 = 1.0 / (1.0 + p[..., 0] ** 2 + p[..., 1] ** 2)
+    np.testing.assert_allclose(np.asarray(r.vignette(r.frame_points(size), 4.0)), cos2**2, rtol=1e-5)
+    assert float(r.vignette(r.frame_points(size), 4.0)[4, 4]) == pytest.approx(1.0)
+    np.testing.assert_array_equal(np.asarray(r.vignette(r.frame_points(size), 0.0)), 1.0)
+    plain = np.asarray(r.render(maps, r.frame_points(size), (0.0, 0.0), 1.0))
+    seen = np.asarray(r.render(maps, r.frame_points(size), (0.0, 0.0), 1.0, vignetting=4.0))
+    np.testing.assert_array_equal(
+        np.asarray(r.render(maps, r.frame_points(size), (0.0, 0.0), 1.0, vignetting=0.0)), plain
+    )
+    np.testing.assert_allclose(seen, plain * (cos2**2)[..., None] ** (1 / 2.2), rtol=1e-5)  # below the clip
+    assert seen[0, 0, 0] < 0.8 * plain[0, 0, 0]  # the corner: about 25% darker
+
+
 def test_tonemap_is_clipped_gamma():
     x = jnp.array([-1.0, 0.0, 0.25, 1.0, 4.0])
     np.testing.assert_allclose(

@@ -116,6 +116,25 @@ def test_palette_weight_adds_the_colour_distance_of_each_crop_to_the_local_loss_
         )
 
 
+def test_vignetting_is_in_every_render_compared_with_the_exemplar():
+    """The appearance and both losses see the maps through the camera's vignetting; a target recorded that way is
+    matched exactly by the same maps with it and not without it."""
+    v = _variant(full=16, crop=16, crops=1)
+    seen = dataclasses.replace(v, vignetting=4.0)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    z = _latent(16, (0.5, 0.3, 0.2), (0.0, 0.0, 0.0), 0.3, 0.3)
+    plain, target = v.appearance(model, z), seen.appearance(model, z)
+    points = renderer.frame_points(16)
+    np.testing.assert_allclose(target, plain * renderer.vignette(points, 4.0)[..., None] ** (1 / 2.2), rtol=1e-5)
+    key = jax.random.PRNGKey(1)
+    for phase in ("init", "local"):
+        assert float(seen.loss(phase, model, z, target, key)) < 1e-6 < float(v.loss(phase, model, z, target, key))
+    with pytest.raises(ValueError, match="field 'vignetting' applies to --kind svbrdf only"):
+        dataclasses.replace(preset("rgb", "quick"), vignetting=4.0).check()
+    with pytest.raises(ValueError, match="field 'vignetting' must not be negative"):
+        dataclasses.replace(preset("svbrdf", "quick"), vignetting=-1.0).check()
+
+
 def test_config_checks_and_isotropic_preset():
     cfg = preset("svbrdf", "paper")
     assert (cfg.size, cfg.crop, cfg.crops, cfg.unet.channels, cfg.t_warmup, cfg.t_end) == (256, 128, 36, 18, -2.0, 10.0)
