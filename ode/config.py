@@ -123,6 +123,9 @@ class TrainConfig:
     colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
     palette_weight: float = 0.0  # local phase: weight of the SWD of the crop's colours (losses.palette); 0: paper
     relief_weight: float = 0.0  # local phase: weight of the height's mean squared slope (glints); 0: paper
+    # the flash intensity training starts from (learnt from there); 1: the paper's renderer unit. At 1 an albedo of
+    # 1 renders (1/pi)^(1/2.2) = 0.59 at the frame's centre, so brighter pixels must come from the specular lobe
+    intensity_init: float = 1.0
     vignetting: float = 0.0  # the capture camera's fall-off cos^k of the ray's angle in renders compared with the
     # exemplar (renderer.vignette; 4: a thin lens's natural vignetting); 0: paper, none
 
@@ -187,6 +190,7 @@ class TrainConfig:
             "atol": self.atol,
             "max_steps": self.max_steps,
             "noise_std": self.noise_std,
+            "intensity_init": self.intensity_init,
             "crops": self.crops,
             "unet.channels": self.unet.channels,
             "unet.heads": self.unet.heads,

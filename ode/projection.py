@@ -123,11 +123,15 @@ class RGBVariant(Variant):
     @classmethod
     def check_config(cls, cfg) -> None:
         """As every variant's, and no mean-colour, palette or relief weight (they belong to the svBRDF local loss) and
-        no vignetting (the flash render's)."""
+        no vignetting or flash intensity (the flash render's)."""
         super().check_config(cfg)
         for name in (*LOSS_WEIGHTS, "vignetting"):
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
+        if cfg.intensity_init != 1.0:
+            raise ConfigError(
+                f"field 'intensity_init' applies to --kind svbrdf only; it must be 1, got {cfg.intensity_init}"
+            )
         if any(p.crop or p.crops for p in cfg.phases):
             raise ConfigError("a phase's 'crop' and 'crops' apply to --kind svbrdf only; they must be 0")
 
@@ -175,7 +179,8 @@ def svbrdf_channels(brdf: str) -> int:
 class SVBRDFVariant(Variant):
     """C = 9 + 9 channels (8 + 9 isotropic): channels 0-7 in [-1, 1] -> [0, 1] are diffuse RGB, specular RGB,
     roughness u, v (one roughness isotropic); the next is a raw height map; the rest are free. Appearance = flash
-    render of the maps with a learned light intensity (``model.extra['log_intensity']``), recorded through the
+    render of the maps with a learned light intensity (``model.extra['log_intensity']``, from ``intensity_init``),
+    recorded through the
     capture camera's vignetting cos^``vignetting`` (0: none, the paper's).
 
     The ODE runs at ``crop`` size while exemplar frames are ``full`` size. Losses: ``init`` compares renders of the
@@ -198,6 +203,7 @@ class SVBRDFVariant(Variant):
     palette_weight: float = eqx.field(static=True, default=0.0)
     relief_weight: float = eqx.field(static=True, default=0.0)
     vignetting: float = eqx.field(static=True, default=0.0)
+    intensity_init: float = eqx.field(static=True, default=1.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
     phases: ClassVar[tuple[str, ...]] = ("init", "local")
@@ -234,11 +240,12 @@ class SVBRDFVariant(Variant):
             palette_weight=cfg.palette_weight,
             relief_weight=cfg.relief_weight,
             vignetting=cfg.vignetting,
+            intensity_init=cfg.intensity_init,
             noise_std=cfg.noise_std,
         )
 
     def init_model(self, unet: UNetConfig, key: PRNGKeyArray) -> Model:
-        return Model(UNet(unet, key=key), {"log_intensity": jnp.zeros(())})
+        return Model(UNet(unet, key=key), {"log_intensity": jnp.log(jnp.float32(self.intensity_init))})
 
     @classmethod
     def ode_size(cls, cfg) -> int:

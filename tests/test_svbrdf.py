@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from ndae import renderer
-from ndae.ode.config import preset, with_brdf
+from ndae.ode.config import PhaseConfig, preset, with_brdf
 from ndae.ode.features import load_features
 from ndae.ode.projection import SVBRDFVariant, make_variant, map_channels
 from ndae.ode.unet import UNetConfig
@@ -135,6 +135,22 @@ def test_vignetting_is_in_every_render_compared_with_the_exemplar():
         dataclasses.replace(preset("svbrdf", "quick"), vignetting=-1.0).check()
 
 
+def test_the_flash_intensity_starts_where_the_config_says():
+    """intensity_init = pi: a white diffuse albedo renders white at the pixel under the flash from the start."""
+    cfg = dataclasses.replace(preset("svbrdf", "quick"), size=9, crop=9, phases=(PhaseConfig("local", 1, 1),))
+    unet = UNetConfig(channels=18, widths=(8, 16), attention=False)
+    for start, centre in ((1.0, (1 / np.pi) ** (1 / 2.2)), (np.pi, 1.0)):
+        v = make_variant(dataclasses.replace(cfg, intensity_init=start), None)
+        model = v.init_model(unet, jax.random.PRNGKey(0))
+        assert float(v.intensity(model)) == pytest.approx(start, rel=1e-6)
+        image = v.appearance(model, _latent(9, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), 0.3, 0.3))
+        np.testing.assert_allclose(image[4, 4], centre, rtol=1e-5)
+    with pytest.raises(ValueError, match="field 'intensity_init' applies to --kind svbrdf only; it must be 1"):
+        dataclasses.replace(preset("rgb", "quick"), intensity_init=2.0).check()
+    with pytest.raises(ValueError, match="field 'intensity_init' must be positive"):
+        dataclasses.replace(cfg, intensity_init=0.0).check()
+
+
 def test_config_checks_and_isotropic_preset():
     cfg = preset("svbrdf", "paper")
     assert (cfg.size, cfg.crop, cfg.crops, cfg.unet.channels, cfg.t_warmup, cfg.t_end) == (256, 128, 36, 18, -2.0, 10.0)
@@ -250,8 +266,6 @@ def test_svbrdf_demo_small(tmp_path):
 def _grown_crops_config():
     """A tiny svBRDF config whose last local phase trains on whole 16^2 frames (one crop) after 8^2 crops."""
     from conftest import tiny_svbrdf_config
-
-    from ndae.ode.config import PhaseConfig
 
     return tiny_svbrdf_config(
         phases=(
