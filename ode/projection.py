@@ -180,8 +180,7 @@ class SVBRDFVariant(Variant):
     """C = 9 + 9 channels (8 + 9 isotropic): channels 0-7 in [-1, 1] -> [0, 1] are diffuse RGB, specular RGB,
     roughness u, v (one roughness isotropic); the next is a raw height map; the rest are free. Appearance = flash
     render of the maps with a learned light intensity (``model.extra['log_intensity']``, from ``intensity_init``),
-    recorded through the
-    capture camera's vignetting cos^``vignetting`` (0: none, the paper's).
+    recorded through the capture camera's vignetting cos^``vignetting`` (0: none, the paper's).
 
     The ODE runs at ``crop`` size while exemplar frames are ``full`` size. Losses: ``init`` compares renders of the
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
