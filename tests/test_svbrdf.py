@@ -106,14 +106,11 @@ def test_palette_weight_adds_the_colour_distance_of_each_crop_to_the_local_loss_
     render = v.render(model, z)
     shuffled = jax.random.permutation(jax.random.PRNGKey(5), render.reshape(-1, 3)).reshape(render.shape)
     tinted = jnp.clip(render * jnp.array([1.0, 1.0, 0.3]), 0.0, 1.0)
+    weighted = dataclasses.replace(v, palette_weight=2.0)
     for target, zero in ((shuffled, True), (tinted, False)):  # the whole frame is the one crop: no position drawn
-        gap = float(dataclasses.replace(v, palette_weight=2.0).loss("local", model, z, target, key)) - float(
-            v.loss("local", model, z, target, key)
-        )
+        gap = float(weighted.loss("local", model, z, target, key)) - float(v.loss("local", model, z, target, key))
         assert gap == pytest.approx(0.0, abs=1e-6) if zero else gap > 1e-4
-        assert float(dataclasses.replace(v, palette_weight=2.0).loss("init", model, z, target, key)) == float(
-            v.loss("init", model, z, target, key)
-        )
+        assert float(weighted.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
 
 
 def test_vignetting_is_in_every_render_compared_with_the_exemplar():
