@@ -128,6 +128,8 @@ class TrainConfig:
     intensity_init: float = 1.0
     vignetting: float = 0.0  # the capture camera's fall-off cos^k of the ray's angle in renders compared with the
     # exemplar (renderer.vignette; 4: a thin lens's natural vignetting); 0: paper, none
+    supersample: int = 1  # samples per pixel side of those renders over the bilinear maps (renderer.render_footprint);
+    # 1: the pixel centre, the paper's
 
     @property
     def iters(self) -> int:
@@ -191,6 +193,7 @@ class TrainConfig:
             "max_steps": self.max_steps,
             "noise_std": self.noise_std,
             "intensity_init": self.intensity_init,
+            "supersample": self.supersample,
             "crops": self.crops,
             "unet.channels": self.unet.channels,
             "unet.heads": self.unet.heads,

@@ -123,15 +123,14 @@ class RGBVariant(Variant):
     @classmethod
     def check_config(cls, cfg) -> None:
         """As every variant's, and no mean-colour, palette or relief weight (they belong to the svBRDF local loss) and
-        no vignetting or flash intensity (the flash render's)."""
+        no vignetting, flash intensity or supersampling (the flash render's)."""
         super().check_config(cfg)
         for name in (*LOSS_WEIGHTS, "vignetting"):
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
-        if cfg.intensity_init != 1.0:
-            raise ConfigError(
-                f"field 'intensity_init' applies to --kind svbrdf only; it must be 1, got {cfg.intensity_init}"
-            )
+        for name in ("intensity_init", "supersample"):
+            if (value := getattr(cfg, name)) != 1:
+                raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 1, got {value}")
         if any(p.crop or p.crops for p in cfg.phases):
             raise ConfigError("a phase's 'crop' and 'crops' apply to --kind svbrdf only; they must be 0")
 
@@ -180,7 +179,8 @@ class SVBRDFVariant(Variant):
     """C = 9 + 9 channels (8 + 9 isotropic): channels 0-7 in [-1, 1] -> [0, 1] are diffuse RGB, specular RGB,
     roughness u, v (one roughness isotropic); the next is a raw height map; the rest are free. Appearance = flash
     render of the maps with a learned light intensity (``model.extra['log_intensity']``, from ``intensity_init``),
-    recorded through the capture camera's vignetting cos^``vignetting`` (0: none, the paper's).
+    recorded through the capture camera's vignetting cos^``vignetting`` (0: none, the paper's), each pixel the mean
+    of ``supersample``^2 samples over its footprint of the bilinearly interpolated maps (1: its centre, the paper's).
 
     The ODE runs at ``crop`` size while exemplar frames are ``full`` size. Losses: ``init`` compares renders of the
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
@@ -203,6 +203,7 @@ class SVBRDFVariant(Variant):
     relief_weight: float = eqx.field(static=True, default=0.0)
     vignetting: float = eqx.field(static=True, default=0.0)
     intensity_init: float = eqx.field(static=True, default=1.0)
+    supersample: int = eqx.field(static=True, default=1)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
     phases: ClassVar[tuple[str, ...]] = ("init", "local")
@@ -240,6 +241,7 @@ class SVBRDFVariant(Variant):
             relief_weight=cfg.relief_weight,
             vignetting=cfg.vignetting,
             intensity_init=cfg.intensity_init,
+            supersample=cfg.supersample,
             noise_std=cfg.noise_std,
         )
 
@@ -295,8 +297,9 @@ class SVBRDFVariant(Variant):
     def render(self, model: Model, z: Float[Array, "s s c"], light=CENTRE_LIGHT) -> Float[Array, "s s 3"]:
         """The latent seen as a whole frame of its own size under a flash at ``light`` (x, y), through the capture
         camera (its vignetting): what is compared with the exemplar's photographs."""
-        points = renderer.frame_points(z.shape[0])
-        return renderer.render(self.maps(z), points, light, self.intensity(model), vignetting=self.vignetting)
+        return renderer.render_footprint(
+            self.maps(z), z.shape[0], 0, 0, light, self.intensity(model), self.supersample, self.vignetting
+        )
 
     def appearance(self, model: Model, z: Float[Array, "s s c"]) -> Float[Array, "s s 3"]:
         return self.render(model, z)
@@ -333,8 +336,9 @@ class SVBRDFVariant(Variant):
         def one(k):
             kp, kd = jax.random.split(k)
             row, col = jax.random.randint(kp, (2,), 0, self.full - c + 1)
-            points = renderer.crop_points(self.full, c, row.astype(jnp.float32), col.astype(jnp.float32))
-            pred = renderer.render(maps, points, CENTRE_LIGHT, self.intensity(model), vignetting=self.vignetting)
+            pred = renderer.render_footprint(
+                maps, self.full, row, col, CENTRE_LIGHT, self.intensity(model), self.supersample, self.vignetting
+            )
             tgt = jax.lax.dynamic_slice(target, (row, col, 0), (c, c, 3))
             d = LOSSES[self.distance](self.features(pred), self.features(tgt), kd)
             d = d + self.colour_weight * mean_colour(pred, tgt)

@@ -11,7 +11,7 @@ renderer").
 
 from .brdf import ALPHA_MIN, cook_torrance, ggx_ndf, schlick_fresnel, smith_g1
 from .description import describe
-from .flash import SvbrdfMaps, render, shade, tonemap, vignette
+from .flash import SvbrdfMaps, render, render_footprint, shade, tonemap, vignette
 from .geometry import (
     HALF_EXTENT,
     LIGHTS,
@@ -40,6 +40,7 @@ __all__ = [
     "parse_light",
     "pixel_points",
     "render",
+    "render_footprint",
     "rotating_lights",
     "schlick_fresnel",
     "shade",

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from typing import NamedTuple, SupportsFloat
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 from jaxtyping import Array, Float
 
 from .brdf import cook_torrance
-from .geometry import CAMERA, LIGHT_Z
+from .geometry import CAMERA, LIGHT_Z, crop_points
 from .normals import height_to_normal, shading_frame
 
 
@@ -98,3 +99,35 @@ def render(
     n = jnp.zeros_like(maps.diffuse).at[..., 2].set(1.0) if flat else maps.normal()
     linear = shade(maps, n, points, jnp.asarray(light, points.dtype), intensity)
     return tonemap(linear * vignette(points, vignetting)[..., None])
+
+
+def _bilinear(a: Float[Array, "s s *c"], factor: int) -> Float[Array, "ss ss *c"]:
+    """``a`` interpolated at factor x factor points per texel (half-texel centres, edges held)."""
+    shape = (a.shape[0] * factor, a.shape[1] * factor, *a.shape[2:])
+    return jax.image.resize(a, shape, "linear", antialias=False)
+
+
+def render_footprint(
+    maps: SvbrdfMaps,
+    full: int,
+    row: Array | int,
+    col: Array | int,
+    light: Float[Array, " 2"] | tuple[SupportsFloat, SupportsFloat],
+    intensity: ArrayLike,
+    factor: int = 1,
+    vignetting: float = 0.0,
+) -> Float[Array, "s s 3"]:
+    """Tone-mapped flash render of (s, s) maps seen as the window at (row, col) of a full x full frame, each pixel
+    the mean linear value of factor x factor samples over its footprint: what a camera pixel integrates. The maps
+    and the normals (not the height, whose bilinear interpolation is faceted) are interpolated bilinearly, as
+    Mitsuba's bilinear textures are under many samples per pixel. ``factor`` 1 is :func:`render` at the pixel
+    centres."""
+    s = maps.size
+    if factor == 1:
+        return render(maps, crop_points(full, s, row, col), light, intensity, vignetting=vignetting)
+    fine = SvbrdfMaps(*(_bilinear(a, factor) for a in maps))
+    normal = _unit(_bilinear(maps.normal(), factor))
+    points = crop_points(full * factor, s * factor, row * factor, col * factor)
+    linear = shade(fine, normal, points, jnp.asarray(light, points.dtype), intensity)
+    linear = linear * vignette(points, vignetting)[..., None]
+    return tonemap(linear.reshape(s, factor, s, factor, 3).mean(axis=(1, 3)))

@@ -146,6 +146,57 @@ def test_vignetting_scales_the_recorded_light_by_cos_k_of_the_ray_angle():
     assert seen[0, 0, 0] < 0.8 * plain[0, 0, 0]  # the corner: about 25% darker
 
 
+def test_footprint_render_averages_the_linear_samples_over_each_pixel():
+    """Factor 1 is the pixel-centre render of the window; factor 2 of flat constant maps is, per pixel, the tone-
+    mapped mean of the four sub-pixel shadings (only the directions vary), and a height ramp keeps its normals."""
+    maps = _maps(4, 4, diffuse=0.4, specular=0.2, au=0.2, av=0.5)
+    light = (0.1, -0.2)
+    np.testing.assert_array_equal(
+        np.asarray(r.render_footprint(maps, 16, 5, 9, light, 2.0)),
+        np.asarray(r.render(maps, r.crop_points(16, 4, 5, 9), light, 2.0)),
+    )
+    flat = jnp.zeros((8, 8, 3)).at[..., 2].set(1.0)
+    fine = r.shade(
+        _maps(8, 8, diffuse=0.4, specular=0.2, au=0.2, av=0.5),
+        flat,
+        r.crop_points(32, 8, 10, 18),
+        jnp.asarray(light),
+        2.0,
+    )
+    expected = r.tonemap(np.asarray(fine).reshape(4, 2, 4, 2, 3).mean(axis=(1, 3)))
+    got = r.render_footprint(maps, 16, 5, 9, light, 2.0, factor=2)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(expected), rtol=1e-5)
+    assert not np.allclose(np.asarray(got), np.asarray(r.render_footprint(maps, 16, 5, 9, light, 2.0)), rtol=1e-4)
+    ramp = jnp.tile(jnp.arange(6, dtype=jnp.float32) * 0.3, (6, 1))  # dh/dx = 0.3: one normal inside (edges: half)
+    tilted = _maps(6, 6, height=ramp)
+    np.testing.assert_allclose(
+        np.asarray(r.render_footprint(tilted, 6, 0, 0, light, 2.0, factor=4))[:, 2:-2],
+        np.asarray(
+            r.tonemap(
+                r.shade(
+                    _maps(24, 24),
+                    jnp.broadcast_to(r.height_to_normal(ramp)[2, 2], (24, 24, 3)),
+                    r.frame_points(24),
+                    jnp.asarray(light),
+                    2.0,
+                )
+                .reshape(6, 4, 6, 4, 3)
+                .mean(axis=(1, 3))
+            )
+        )[:, 2:-2],
+        rtol=1e-5,
+    )
+
+
+def test_footprint_render_converges_where_the_pixel_centres_alias():
+    """Ridges one texel apart (slopes 0.4, 0, -0.4, 0 across) under a narrow lobe: whether a pixel centre catches a
+    highlight is chance (aliasing); the footprint render converges to the pixel's integral as samples grow."""
+    height = jnp.tile(jnp.asarray([0.0, 0.4, 0.0, -0.4] * 4, jnp.float32), (16, 1))
+    maps = _maps(16, 16, diffuse=0.1, specular=0.5, au=0.05, av=0.05, height=height)
+    out = {f: np.asarray(r.render_footprint(maps, 16, 0, 0, (0.0, 0.0), 1.0, factor=f)) for f in (1, 4, 16)}
+    assert np.abs(out[4] - out[16]).mean() < 0.25 * np.abs(out[1] - out[16]).mean()
+
+
 def test_tonemap_is_clipped_gamma():
     x = jnp.array([-1.0, 0.0, 0.25, 1.0, 4.0])
     np.testing.assert_allclose(
