@@ -59,6 +59,13 @@ def palette(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"], key: PRNGKeyAr
     return sliced_wasserstein_layer(x, y, key)
 
 
+def highlight(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"]) -> Float[Array, ""]:
+    """Mean squared excess of each pixel over the target's brightest value in its channel: a render's glints
+    brighter than anything in its photograph (a few percent of the pixels, little weight in a distribution
+    distance, but in a quarter to a half of its 5x5 patches)."""
+    return jnp.mean(jnp.square(jnp.maximum(x - y.max(axis=(0, 1)), 0.0)))
+
+
 LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss}
 
 

@@ -21,7 +21,7 @@ from ndae import renderer
 
 from .config import LOSS_WEIGHTS, ConfigError
 from .features import FeatureNet
-from .losses import LOSSES, mean_colour, palette, range_penalty_l1, range_penalty_l2
+from .losses import LOSSES, highlight, mean_colour, palette, range_penalty_l1, range_penalty_l2
 from .unet import UNet, UNetConfig
 
 CENTRE_LIGHT = renderer.LIGHTS["centre"]  # the capture flash, next to the lens
@@ -186,8 +186,9 @@ class SVBRDFVariant(Variant):
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
     directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
     rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
-    squared distance of their mean colours, ``palette_weight`` times the SWD of their colours, and
-    ``relief_weight`` times the height's mean squared slope: the tilt of the normals, which makes glints).
+    squared distance of their mean colours, ``palette_weight`` times the SWD of their colours,
+    ``highlight_weight`` times the render's excess over the crop's brightest values, and ``relief_weight`` times
+    the height's mean squared slope: the tilt of the normals, which makes glints).
     Both average ``crops`` draws."""
 
     features: FeatureNet | None
@@ -201,6 +202,7 @@ class SVBRDFVariant(Variant):
     colour_weight: float = eqx.field(static=True, default=0.0)
     palette_weight: float = eqx.field(static=True, default=0.0)
     relief_weight: float = eqx.field(static=True, default=0.0)
+    highlight_weight: float = eqx.field(static=True, default=0.0)
     vignetting: float = eqx.field(static=True, default=0.0)
     intensity_init: float = eqx.field(static=True, default=1.0)
     supersample: int = eqx.field(static=True, default=1)
@@ -239,6 +241,7 @@ class SVBRDFVariant(Variant):
             colour_weight=cfg.colour_weight,
             palette_weight=cfg.palette_weight,
             relief_weight=cfg.relief_weight,
+            highlight_weight=cfg.highlight_weight,
             vignetting=cfg.vignetting,
             intensity_init=cfg.intensity_init,
             supersample=cfg.supersample,
@@ -344,6 +347,8 @@ class SVBRDFVariant(Variant):
             d = d + self.colour_weight * mean_colour(pred, tgt)
             if self.palette_weight:  # its own directions, so the other terms draw what they drew without it
                 d = d + self.palette_weight * palette(pred, tgt, jax.random.fold_in(kd, 1))
+            if self.highlight_weight:
+                d = d + self.highlight_weight * highlight(pred, tgt)
             return d
 
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)

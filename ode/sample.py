@@ -6,6 +6,7 @@ Deterministic for a given run, seed, size and frame count.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from pathlib import Path
 
@@ -148,15 +149,18 @@ def sample_maps(loaded: LoadedRun, size: int, times: np.ndarray, seed: int = 0) 
     return s.maps(), s.steps
 
 
-@jax.jit
-def _render_frames(maps: renderer.SvbrdfMaps, lights, intensity):
-    points = renderer.frame_points(maps.height.shape[1])
-    return jax.vmap(lambda m, light: renderer.render(m, points, light, intensity))(maps, lights)
+@functools.partial(jax.jit, static_argnums=3)
+def _render_frames(maps: renderer.SvbrdfMaps, lights, intensity, supersample: int):
+    size = maps.height.shape[1]
+    return jax.vmap(lambda m, light: renderer.render_footprint(m, size, 0, 0, light, intensity, supersample))(
+        maps, lights
+    )
 
 
 def render_frames(loaded: LoadedRun, maps: renderer.SvbrdfMaps, lights) -> np.ndarray:
-    """Flash renders (N, S, S, 3) in [0, 1] of per-frame maps; ``lights`` is one (x, y) for all frames or (N, 2)."""
+    """Flash renders (N, S, S, 3) in [0, 1] of per-frame maps, each pixel over its footprint as the run's
+    appearance (``supersample``; not its capture vignetting); ``lights`` is one (x, y) for all frames or (N, 2)."""
     n = maps.height.shape[0]
     lights = np.broadcast_to(np.asarray(lights, np.float32), (n, 2))
     intensity = loaded.variant.intensity(loaded.model)
-    return np.asarray(_render_frames(maps, jnp.asarray(lights), intensity))
+    return np.asarray(_render_frames(maps, jnp.asarray(lights), intensity, loaded.variant.supersample))

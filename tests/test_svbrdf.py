@@ -132,6 +132,28 @@ def test_vignetting_is_in_every_render_compared_with_the_exemplar():
         dataclasses.replace(preset("svbrdf", "quick"), vignetting=-1.0).check()
 
 
+def test_supersample_renders_each_pixels_footprint_in_the_appearance_and_the_crops():
+    """With supersample 2 the appearance is the footprint render of the maps, and the local loss compares that
+    render with the crop (a target recorded so is matched exactly, and not by pixel-centre renders); the init loss,
+    at flat normals, is unchanged."""
+    v = _variant(full=16, crop=16, crops=1)
+    fine = dataclasses.replace(v, supersample=2)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    bumps = jnp.sin(jnp.arange(16.0) * 1.7)[:, None] * jnp.cos(jnp.arange(16.0) * 2.3)[None, :]
+    z = _latent(16, (0.3, 0.2, 0.1), (0.5, 0.5, 0.5), 0.08, 0.12).at[..., 8].set(0.8 * bumps)
+    target = fine.appearance(model, z)
+    expected = renderer.render_footprint(v.maps(z), 16, 0, 0, (0.0, 0.0), 1.0, factor=2)
+    np.testing.assert_allclose(target, expected, rtol=1e-6)
+    assert float(jnp.abs(target - v.appearance(model, z)).mean()) > 0.01
+    key = jax.random.PRNGKey(1)
+    assert float(fine.loss("local", model, z, target, key)) < 1e-9 < float(v.loss("local", model, z, target, key))
+    assert float(fine.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
+    with pytest.raises(ValueError, match="field 'supersample' applies to --kind svbrdf only; it must be 1"):
+        dataclasses.replace(preset("rgb", "quick"), supersample=2).check()
+    with pytest.raises(ValueError, match="field 'supersample' must be positive"):
+        dataclasses.replace(preset("svbrdf", "quick"), supersample=0).check()
+
+
 def test_the_flash_intensity_starts_where_the_config_says():
     """intensity_init = pi: a white diffuse albedo renders white at the pixel under the flash from the start."""
     cfg = dataclasses.replace(preset("svbrdf", "quick"), size=9, crop=9, phases=(PhaseConfig("local", 1, 1),))
