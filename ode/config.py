@@ -124,7 +124,7 @@ class TrainConfig:
     colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
     palette_weight: float = 0.0  # local phase: weight of the SWD of the crop's colours (losses.palette); 0: paper
     relief_weight: float = 0.0  # local phase: weight of the height's mean squared slope (glints); 0: paper
-    highlight_weight: float = 0.0  # local phase: weight of the render's excess over the crop's brightest values
+    highlight_weight: float = 0.0  # local phase: weight of the render's brightness over the crop's brightest
     # (losses.highlight: glints the photograph does not have); 0: paper
     # the flash intensity training starts from (learnt from there); 1: the paper's renderer unit. At 1 an albedo of
     # 1 renders (1/pi)^(1/2.2) = 0.59 at the frame's centre, so brighter pixels must come from the specular lobe

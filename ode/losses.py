@@ -60,10 +60,11 @@ def palette(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"], key: PRNGKeyAr
 
 
 def highlight(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"]) -> Float[Array, ""]:
-    """Mean squared excess of each pixel over the target's brightest value in its channel: a render's glints
-    brighter than anything in its photograph (a few percent of the pixels, little weight in a distribution
-    distance, but in a quarter to a half of its 5x5 patches)."""
-    return jnp.mean(jnp.square(jnp.maximum(x - y.max(axis=(0, 1)), 0.0)))
+    """Mean squared excess of each pixel's brightness (the mean of its channels) over the target's brightest: a
+    render's glints brighter than anything in its photograph (a few percent of the pixels, little weight in a
+    distribution distance, but in a quarter to a half of its 5x5 patches). Brightness, not each channel, so that
+    the term holds back no colour."""
+    return jnp.mean(jnp.square(jnp.maximum(x.mean(axis=-1) - y.mean(axis=-1).max(), 0.0)))
 
 
 LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss}

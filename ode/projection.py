@@ -187,7 +187,7 @@ class SVBRDFVariant(Variant):
     directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
     rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
     squared distance of their mean colours, ``palette_weight`` times the SWD of their colours,
-    ``highlight_weight`` times the render's excess over the crop's brightest values, and ``relief_weight`` times
+    ``highlight_weight`` times the render's brightness above the crop's brightest pixel, and ``relief_weight`` times
     the height's mean squared slope: the tilt of the normals, which makes glints).
     Both average ``crops`` draws."""
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from ndae.ode.losses import (
     gram,
     gram_loss,
+    highlight,
     mean_colour,
     palette,
     range_penalty_l1,
@@ -82,3 +84,12 @@ def test_palette_sees_the_colours_and_not_their_arrangement():
     dirs = jax.random.normal(key, (3, 3))
     dirs = dirs / jnp.linalg.norm(dirs, axis=0, keepdims=True)  # the SWD's three unit directions
     np.testing.assert_allclose(palette(black_white, grey, key), jnp.mean(jnp.square(0.5 * dirs.sum(0))), rtol=1e-5)
+
+
+def test_highlight_is_the_squared_excess_of_brightness_over_the_targets_brightest():
+    y = jnp.concatenate([jnp.full((4, 8, 3), 0.2), jnp.full((4, 8, 3), 0.5)]).at[0, 0].set(jnp.array([0.3, 0.3, 1.2]))
+    assert float(highlight(y, y)) == 0.0  # its brightest pixel: (0.3 + 0.3 + 1.2) / 3 = 0.6
+    assert float(highlight(jnp.full((8, 8, 3), 0.55), y)) == 0.0
+    assert float(highlight(jnp.full((8, 8, 3), 0.2).at[..., 2].set(0.9), y)) == 0.0  # a colour, not a glint
+    glint = jnp.full((8, 8, 3), 0.3).at[3, 3].set(1.0)  # one white pixel, 0.4 brighter than the brightest
+    assert float(highlight(glint, y)) == pytest.approx(0.16 / 64, rel=1e-5)

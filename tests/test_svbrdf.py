@@ -113,6 +113,21 @@ def test_palette_weight_adds_the_colour_distance_of_each_crop_to_the_local_loss_
         assert float(weighted.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
 
 
+def test_highlight_weight_adds_the_renders_excess_over_its_crop_to_the_local_loss_only():
+    v, key = _variant(full=16, crop=16, crops=1), jax.random.PRNGKey(3)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    z = _latent(16, (0.5, 0.3, 0.2), (0.1, 0.1, 0.1), 0.3, 0.3)
+    render = v.render(model, z)
+    dimmed = render * 0.8  # the render's brighter pixels exceed the dimmed target's brightest
+    excess = float(jnp.mean(jnp.square(jnp.maximum(render.mean(-1) - dimmed.mean(-1).max(), 0.0))))
+    assert excess > 1e-5
+    weighted = dataclasses.replace(v, highlight_weight=3.0)
+    for target, term in ((render, 0.0), (dimmed, 3.0 * excess)):  # the whole frame is the one crop
+        gap = float(weighted.loss("local", model, z, target, key)) - float(v.loss("local", model, z, target, key))
+        assert gap == pytest.approx(term, abs=1e-6)
+        assert float(weighted.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
+
+
 def test_vignetting_is_in_every_render_compared_with_the_exemplar():
     """The appearance and both losses see the maps through the camera's vignetting; a target recorded that way is
     matched exactly by the same maps with it and not without it."""
@@ -191,10 +206,11 @@ def test_config_checks_and_isotropic_preset():
         with_brdf(preset("rgb", "quick"), "isotropic")
     with pytest.raises(ValueError, match="field 'colour_weight' applies to --kind svbrdf only"):
         dataclasses.replace(preset("rgb", "quick"), colour_weight=1.0).check()
-    for name in ("relief_weight", "palette_weight"):
+    for name in ("relief_weight", "palette_weight", "highlight_weight"):
         with pytest.raises(ValueError, match=f"field '{name}' applies to --kind svbrdf only"):
             dataclasses.replace(preset("rgb", "quick"), **{name: 1.0}).check()
-    dataclasses.replace(cfg, colour_weight=1.0, palette_weight=1.0, relief_weight=1.0).check()  # svBRDF takes all
+    every = {"colour_weight": 1.0, "palette_weight": 1.0, "relief_weight": 1.0, "highlight_weight": 1.0}
+    dataclasses.replace(cfg, **every).check()  # svBRDF takes all
 
 
 def test_training_runs_both_phases_and_learns_the_intensity(svbrdf_run):
@@ -346,13 +362,16 @@ def test_a_phase_can_set_its_own_loss_weights():
     from ndae.ode.config import ConfigError, TrainConfig
 
     base = _grown_crops_config()
-    last = dataclasses.replace(base.phases[2], relief_weight=0.3, colour_weight=0.0, palette_weight=0.5)
+    last = dataclasses.replace(
+        base.phases[2], relief_weight=0.3, colour_weight=0.0, palette_weight=0.5, highlight_weight=2.0
+    )
     cfg = TrainConfig.from_dict(dataclasses.replace(base, phases=(*base.phases[:2], last)).to_dict())  # JSON
     cfg.check()
-    weights = [(c.colour_weight, c.palette_weight, c.relief_weight) for c in map(cfg.at_phase, cfg.phases)]
-    assert weights == [(1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.5, 0.3)]  # None: the config's
+    names = ("colour_weight", "palette_weight", "relief_weight", "highlight_weight")
+    weights = [tuple(getattr(c, n) for n in names) for c in map(cfg.at_phase, cfg.phases)]
+    assert weights == [(1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.5, 0.3, 2.0)]  # None: the config's
     variant = make_variant(cfg.at_phase(cfg.phases[2]), None)
-    assert (variant.colour_weight, variant.palette_weight, variant.relief_weight) == (0.0, 0.5, 0.3)
+    assert tuple(getattr(variant, n) for n in names) == (0.0, 0.5, 0.3, 2.0)
     negative = dataclasses.replace(cfg, phases=(*cfg.phases[:2], dataclasses.replace(last, relief_weight=-1.0)))
     with pytest.raises(ConfigError, match=r"field 'phases\[2\]\.relief_weight' must not be negative, got -1.0"):
         negative.check()
