@@ -18,6 +18,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -294,8 +295,18 @@ class _Loop:
         return rec
 
 
+LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optax", "numpy")
+
+
+def library_versions() -> dict[str, str]:
+    """The numerical libraries' versions: training is deterministic for one set of them, and XLA's fusions (so the
+    last bits of every step, and from there the whole run) change between releases."""
+    return {name: metadata.version(name) for name in LIBRARIES}
+
+
 def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exemplar: Exemplar) -> dict[str, Any]:
-    """config.json: the config, where the exemplar is, the feature network, the times, the device."""
+    """config.json: the config, where the exemplar is, the feature network, the times, the device and the
+    libraries."""
     return {
         **cfg.to_dict(),
         "exemplar": str(Path(exemplar_path).resolve()),
@@ -304,6 +315,7 @@ def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exempl
         "exemplar_times": whole.times.tolist(),
         "training_times": exemplar.times.tolist(),
         "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind},
+        "libraries": library_versions(),
     }
 
 

@@ -97,6 +97,7 @@ def test_log_schedule_and_files(spots_gif, tmp_path, tiny_config):
     assert [r["iter"] for r in log if "eval_loss" in r] == [3, 7]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["kind"] == "rgb" and cfg["feature_net"]["features"] == "random-multiscale-v1"
+    assert cfg["libraries"]["jax"] == jax.__version__ and set(cfg["libraries"]) >= {"jaxlib", "diffrax", "numpy"}
     assert sorted(p.name for p in (run / "previews").iterdir()) == ["iter_000004.png", "iter_000008.png"]
 
 
