@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import platform
 import sys
 import time
 from collections.abc import Callable
@@ -304,6 +305,17 @@ def library_versions() -> dict[str, str]:
     return {name: metadata.version(name) for name in LIBRARIES}
 
 
+def cpu_name() -> str:
+    """The host CPU's model name (what a CPU run's speed and last bits depend on; ``device.kind`` is only "cpu")."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
 def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exemplar: Exemplar) -> dict[str, Any]:
     """config.json: the config, where the exemplar is, the feature network, the times, the device and the
     libraries."""
@@ -314,7 +326,7 @@ def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exempl
         "ndae_version": __version__,
         "exemplar_times": whole.times.tolist(),
         "training_times": exemplar.times.tolist(),
-        "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind},
+        "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind, "cpu": cpu_name()},
         "libraries": library_versions(),
     }
 

@@ -98,6 +98,7 @@ def test_log_schedule_and_files(spots_gif, tmp_path, tiny_config):
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["kind"] == "rgb" and cfg["feature_net"]["features"] == "random-multiscale-v1"
     assert cfg["libraries"]["jax"] == jax.__version__ and set(cfg["libraries"]) >= {"jaxlib", "diffrax", "numpy"}
+    assert cfg["device"]["backend"] == "cpu" and cfg["device"]["cpu"] not in ("", "unknown")
     assert sorted(p.name for p in (run / "previews").iterdir()) == ["iter_000004.png", "iter_000008.png"]
 
 
