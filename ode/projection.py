@@ -122,8 +122,8 @@ class RGBVariant(Variant):
 
     @classmethod
     def check_config(cls, cfg) -> None:
-        """As every variant's, and no mean-colour, palette or relief weight (they belong to the svBRDF local loss) and
-        no vignetting, flash intensity or supersampling (the flash render's)."""
+        """As every variant's, and no weight of a local-loss term (``LOSS_WEIGHTS``: the svBRDF local loss's) and no
+        vignetting, flash intensity or supersampling (the flash render's)."""
         super().check_config(cfg)
         for name in (*LOSS_WEIGHTS, "vignetting"):
             if value := getattr(cfg, name):
@@ -299,7 +299,7 @@ class SVBRDFVariant(Variant):
 
     def render(self, model: Model, z: Float[Array, "s s c"], light=CENTRE_LIGHT) -> Float[Array, "s s 3"]:
         """The latent seen as a whole frame of its own size under a flash at ``light`` (x, y), through the capture
-        camera (its vignetting): what is compared with the exemplar's photographs."""
+        camera (its vignetting, over each pixel's footprint): what is compared with the exemplar's photographs."""
         return renderer.render_footprint(
             self.maps(z), z.shape[0], 0, 0, light, self.intensity(model), self.supersample, self.vignetting
         )

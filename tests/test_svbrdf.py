@@ -259,7 +259,7 @@ def test_sample_writes_maps_and_centre_renders_and_relight_matches(svbrdf_run, t
 
 
 def test_sampled_maps_stay_in_range(svbrdf_run):
-    from ndae.ode.sample import load_run, sample_maps
+    from ndae.ode.sample import load_run, render_frames, sample_maps
 
     loaded = load_run(svbrdf_run)
     maps, steps = sample_maps(loaded, 24 if loaded.config.unet.multiple <= 8 else 32, np.linspace(0, 10, 4), seed=0)
@@ -268,6 +268,13 @@ def test_sampled_maps_stay_in_range(svbrdf_run):
         assert a.min() >= 0.0 and a.max() <= 1.0
     assert maps.roughness.min() >= renderer.ALPHA_MIN and maps.roughness.max() <= 1.0
     np.testing.assert_allclose(np.linalg.norm(maps.normal(), axis=-1), 1.0, atol=1e-5)
+    # relit renders integrate each pixel's footprint as the run's appearance does (supersample)
+    fine = dataclasses.replace(loaded, variant=dataclasses.replace(loaded.variant, supersample=2))
+    relit = render_frames(fine, maps, (0.3, -0.2))
+    intensity = loaded.variant.intensity(loaded.model)
+    expected = renderer.render_footprint(maps.frame(2), 24, 0, 0, (0.3, -0.2), intensity, factor=2)
+    np.testing.assert_allclose(relit[2], expected, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(relit[2], render_frames(loaded, maps, (0.3, -0.2))[2], atol=1e-4)
 
 
 def test_relight_errors(trained_run, svbrdf_run, tmp_path, capsys):
