@@ -187,8 +187,9 @@ class SVBRDFVariant(Variant):
     directions, a flat normal and the height pulled to zero; ``local`` compares texture statistics of the latent
     rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
     squared distance of their mean colours, ``palette_weight`` times the SWD of their colours,
-    ``highlight_weight`` times the render's brightness above the crop's brightest pixel, and ``relief_weight`` times
-    the height's mean squared slope: the tilt of the normals, which makes glints).
+    ``highlight_weight`` times the render's brightness above the crop's brightest pixel, ``relief_weight`` times
+    the height's mean squared slope: the tilt of the normals, which makes glints, and ``tint_weight`` times the
+    specular albedo's mean squared distance from grey).
     Both average ``crops`` draws."""
 
     features: FeatureNet | None
@@ -203,6 +204,7 @@ class SVBRDFVariant(Variant):
     palette_weight: float = eqx.field(static=True, default=0.0)
     relief_weight: float = eqx.field(static=True, default=0.0)
     highlight_weight: float = eqx.field(static=True, default=0.0)
+    tint_weight: float = eqx.field(static=True, default=0.0)
     vignetting: float = eqx.field(static=True, default=0.0)
     intensity_init: float = eqx.field(static=True, default=1.0)
     supersample: int = eqx.field(static=True, default=1)
@@ -242,6 +244,7 @@ class SVBRDFVariant(Variant):
             palette_weight=cfg.palette_weight,
             relief_weight=cfg.relief_weight,
             highlight_weight=cfg.highlight_weight,
+            tint_weight=cfg.tint_weight,
             vignetting=cfg.vignetting,
             intensity_init=cfg.intensity_init,
             supersample=cfg.supersample,
@@ -354,7 +357,11 @@ class SVBRDFVariant(Variant):
         # one crop at a time: a batch of 36 feature pyramids at 128^2 is slower per crop than one (memory traffic)
         dx, dy = renderer.height_slopes(self._height(z))
         relief = self.relief_weight * jnp.mean(jnp.square(dx) + jnp.square(dy))
-        return jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops))) + relief
+        loss = jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops))) + relief
+        if self.tint_weight:
+            spec = maps.specular
+            loss = loss + self.tint_weight * jnp.mean(jnp.square(spec - spec.mean(axis=-1, keepdims=True)))
+        return loss
 
     def loss(
         self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "s s 3"], key
