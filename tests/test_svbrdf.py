@@ -128,6 +128,18 @@ def test_highlight_weight_adds_the_renders_excess_over_its_crop_to_the_local_los
         assert float(weighted.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
 
 
+def test_tint_weight_pulls_the_specular_albedo_to_grey_in_the_local_loss_only():
+    v, key = _variant(full=16, crop=8, crops=2), jax.random.PRNGKey(3)
+    tinted = dataclasses.replace(v, tint_weight=2.0)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    target = jax.random.uniform(jax.random.PRNGKey(4), (16, 16, 3))
+    for specular, term in (((0.3, 0.3, 0.3), 0.0), ((0.1, 0.2, 0.6), 2.0 * (0.04 + 0.01 + 0.09) / 3)):
+        z = _latent(8, (0.5, 0.3, 0.2), specular, 0.15, 0.45)
+        gap = float(tinted.loss("local", model, z, target, key)) - float(v.loss("local", model, z, target, key))
+        assert gap == pytest.approx(term, abs=1e-6)
+        assert float(tinted.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
+
+
 def test_vignetting_is_in_every_render_compared_with_the_exemplar():
     """The appearance and both losses see the maps through the camera's vignetting; a target recorded that way is
     matched exactly by the same maps with it and not without it."""
@@ -206,10 +218,10 @@ def test_config_checks_and_isotropic_preset():
         with_brdf(preset("rgb", "quick"), "isotropic")
     with pytest.raises(ValueError, match="field 'colour_weight' applies to --kind svbrdf only"):
         dataclasses.replace(preset("rgb", "quick"), colour_weight=1.0).check()
-    for name in ("relief_weight", "palette_weight", "highlight_weight"):
+    for name in ("relief_weight", "palette_weight", "highlight_weight", "tint_weight"):
         with pytest.raises(ValueError, match=f"field '{name}' applies to --kind svbrdf only"):
             dataclasses.replace(preset("rgb", "quick"), **{name: 1.0}).check()
-    every = {"colour_weight": 1.0, "palette_weight": 1.0, "relief_weight": 1.0, "highlight_weight": 1.0}
+    every = {n: 1.0 for n in ("colour_weight", "palette_weight", "relief_weight", "highlight_weight", "tint_weight")}
     dataclasses.replace(cfg, **every).check()  # svBRDF takes all
 
 
