@@ -101,7 +101,7 @@ def render(
     return tonemap(linear * vignette(points, vignetting)[..., None])
 
 
-def _bilinear(a: Float[Array, "s s *c"], factor: int) -> Float[Array, "ss ss *c"]:
+def _bilinear(a: Float[Array | np.ndarray, "s s *c"], factor: int) -> Float[Array, "ss ss *c"]:
     """``a`` interpolated at factor x factor points per texel (half-texel centres, edges held)."""
     shape = (a.shape[0] * factor, a.shape[1] * factor, *a.shape[2:])
     return jax.image.resize(a, shape, "linear", antialias=False)
