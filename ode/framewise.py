@@ -21,6 +21,7 @@ from .checkpoint import CONFIG, RunError, write_json
 from .exemplar import MAX_FRAMES, load_exemplar
 from .features import WeightsSource, load_features
 from .projection import RGBVariant
+from .train import host_info
 
 
 def framewise(
@@ -89,6 +90,7 @@ def framewise(
         "final_losses": losses,
         "seconds": round(seconds, 2),
         "ndae_version": __version__,
+        **host_info(),
     }
     write_json(out.path(CONFIG), info)
     return info

@@ -316,6 +316,15 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+def host_info() -> dict[str, Any]:
+    """Where a run was computed: the device (backend, kind, CPU model) and the numerical libraries' versions, so
+    that a number can be traced to the machine and releases that gave it."""
+    return {
+        "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind, "cpu": cpu_name()},
+        "libraries": library_versions(),
+    }
+
+
 def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exemplar: Exemplar) -> dict[str, Any]:
     """config.json: the config, where the exemplar is, the feature network, the times, the device and the
     libraries."""
@@ -326,8 +335,7 @@ def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exempl
         "ndae_version": __version__,
         "exemplar_times": whole.times.tolist(),
         "training_times": exemplar.times.tolist(),
-        "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind, "cpu": cpu_name()},
-        "libraries": library_versions(),
+        **host_info(),
     }
 
 

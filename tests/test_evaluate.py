@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 
+import jax
 import numpy as np
 import pytest
 from conftest import RUSTING_STEEL
 from PIL import Image
 
 from ndae.metrics import non_straightness, realism
+from ndae.ode.train import cpu_name
 from ndae.pipeline.cli import main
 
 
@@ -158,6 +160,7 @@ def test_framewise_baseline_and_evaluating_it_with_an_ode_run(trained_run, tmp_p
     cfg = json.loads((base / "config.json").read_text())
     assert cfg["kind"] == "framewise" and cfg["frames"] == 4 and len(list((base / "frames").glob("*.png"))) == 4
     assert cfg["final_losses"][0] < 5.0
+    assert cfg["libraries"]["jax"] == jax.__version__ and cfg["device"]["cpu"] == cpu_name()  # traceable numbers
     out = tmp_path / "m.json"
     assert (
         main(["evaluate", str(run), str(base), "--exemplar", str(gif), "--out", str(out), "--features", "random"]) == 0
