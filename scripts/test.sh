@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up, then lint (ruff check + format check) and run the whole test suite (about 20 minutes on 2 CPU cores).
+# Set up, then lint (ruff check + format check) and run the whole test suite (35-60 minutes on 2 CPU cores: mostly XLA compiles).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
