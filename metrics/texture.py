@@ -12,12 +12,26 @@
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
 from ndae.ode.losses import gram_loss, sliced_wasserstein
+
+
+# module-level and with the network as an argument, so that every call (each run, baseline and light of an
+# evaluation) of one network and frame size shares one compilation
+@eqx.filter_jit
+def _gram_and_swd(features, x: Float[jax.Array, "h w 3"], y: Float[jax.Array, "hh ww 3"], key):
+    fx, fy = features(x), features(y)
+    return gram_loss(fx, fy), sliced_wasserstein(fx, fy, key)
+
+
+@eqx.filter_jit
+def _feature_vector(features, x: Float[jax.Array, "h w 3"]) -> Float[jax.Array, " d"]:
+    return jnp.concatenate([f.reshape(-1) / jnp.sqrt(f.size) for f in features(x)])
 
 
 def realism(
@@ -27,13 +41,8 @@ def realism(
     if len(frames) != len(targets):
         raise ValueError(f"{len(frames)} frames but {len(targets)} target frames")
 
-    @jax.jit
-    def one(x, y, key):
-        fx, fy = features(x), features(y)
-        return gram_loss(fx, fy), sliced_wasserstein(fx, fy, key)
-
     keys = jax.random.split(jax.random.PRNGKey(seed), len(frames))
-    g, s = zip(*(one(jnp.asarray(x), jnp.asarray(y), k) for x, y, k in zip(frames, targets, keys)))
+    g, s = zip(*(_gram_and_swd(features, jnp.asarray(x), jnp.asarray(y), k) for x, y, k in zip(frames, targets, keys)))
     g, s = np.asarray(g, np.float64), np.asarray(s, np.float64)
     return {"gram": float(g.mean()), "swd": float(s.mean()), "gram_per_frame": g.tolist(), "swd_per_frame": s.tolist()}
 
@@ -41,12 +50,7 @@ def realism(
 def feature_trajectory(features, frames: Float[np.ndarray, "n h w 3"]) -> np.ndarray:
     """(N, D) feature vectors of the frames (layers weighted equally)."""
 
-    @jax.jit
-    def one(x):
-        fs = features(x)
-        return jnp.concatenate([f.reshape(-1) / jnp.sqrt(f.size) for f in fs])
-
-    return np.stack([np.asarray(one(jnp.asarray(x)), np.float64) for x in frames])
+    return np.stack([np.asarray(_feature_vector(features, jnp.asarray(x)), np.float64) for x in frames])
 
 
 def non_straightness(features, frames: Float[np.ndarray, "n h w 3"]) -> float:

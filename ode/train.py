@@ -13,6 +13,7 @@ Randomness of iteration i comes from ``fold_in(key(seed), i)``, and the checkpoi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import platform
@@ -68,10 +69,25 @@ def normalize_leaves() -> optax.GradientTransformation:
     return optax.stateless(lambda g, _p=None: jax.tree_util.tree_map(lambda x: x / (jnp.linalg.norm(x) + 1e-8), g))
 
 
-def make_optimizer(lr: float) -> optax.GradientTransformation:
+@functools.cache
+def _optimizer() -> optax.GradientTransformation:
     return optax.inject_hyperparams(lambda learning_rate: optax.chain(normalize_leaves(), optax.adam(learning_rate)))(
-        learning_rate=lr
+        learning_rate=0.0
     )
+
+
+def make_optimizer(lr: float) -> optax.GradientTransformation:
+    """Unit-norm leaves, then Adam; the learning rate is in the optimiser's state (``hyperparams``), ``lr`` at
+    ``init``. Every learning rate shares one ``update``, so the compiled training step (which calls only that) is
+    reused by every run of a process."""
+    base = _optimizer()
+
+    def init(params):
+        state = base.init(params)
+        state.hyperparams["learning_rate"] = jnp.asarray(lr, jnp.float32)
+        return state
+
+    return optax.GradientTransformation(init, base.update)
 
 
 @dataclasses.dataclass
@@ -94,15 +110,24 @@ class Plateau:
 
 
 def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamics: Dynamics) -> Callable:
+    """The jitted optimiser step of Alg. 1; ``step(variant, phase, model, opt_state, carry, t0, t1, target, key)``."""
+    return _train_step(opt.update, float(cfg.kinetic), dynamics)
+
+
+@functools.lru_cache(maxsize=16)
+def _train_step(update: Callable, kinetic: float, dynamics: Dynamics) -> Callable:
+    """One step function per (optimiser, penalty, dynamics), so that runs of one process share its compilations
+    (a resumed run, a benchmark's seeds, a test module's runs): the rest of what it depends on is its arguments."""
+
     @eqx.filter_jit
     def step(variant, phase: str, model: Model, opt_state, carry, t0, t1, target, key):
         def loss_fn(m):
             z1, carry1, energy, steps, ok = dynamics.advance(m, carry, t0, t1)
-            return variant.loss(phase, m, z1, target, key) + cfg.kinetic * energy, (carry1, steps, ok)
+            return variant.loss(phase, m, z1, target, key) + kinetic * energy, (carry1, steps, ok)
 
         (loss, (carry1, steps, ok)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model)
         params = eqx.filter(model, eqx.is_inexact_array)
-        updates, opt_state = opt.update(grads, opt_state, params)
+        updates, opt_state = update(grads, opt_state, params)
         model = eqx.apply_updates(model, updates)
         return model, opt_state, loss, carry1, steps, ok
 
@@ -117,14 +142,7 @@ def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> 
     max_steps = EVAL_STEP_FACTOR * cfg.max_steps
     ts = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
     targets = exemplar.frames[exemplar.index_at(ts)]
-
-    @eqx.filter_jit
-    def evaluate(variant, phase, model, z0, ts, targets, key):
-        zs, steps, ok = dynamics.trajectory(model, z0, cfg.t_warmup, ts, max_steps)
-        keys = jax.random.split(key, ts.shape[0])
-        losses = jax.vmap(lambda z, y, k: variant.loss(phase, model, z, y, k))(zs, targets, keys)
-        images = jax.vmap(lambda z: variant.appearance(model, z))(zs)
-        return jnp.mean(losses), images, steps, ok
+    evaluate = _evaluate_trajectory(dynamics, float(cfg.t_warmup), max_steps)
 
     def inference(variant, phase: str, model, size: int) -> tuple[float, np.ndarray, int]:
         z0 = variant.noise(jax.random.PRNGKey(cfg.seed + EVAL_NOISE_SEED), size, cfg.unet.channels)
@@ -135,6 +153,21 @@ def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> 
         return float(loss), np.asarray(images), int(steps)
 
     return inference
+
+
+@functools.lru_cache(maxsize=16)
+def _evaluate_trajectory(dynamics: Dynamics, t_warmup: float, max_steps: int) -> Callable:
+    """The inference loss's jitted trajectory and scores, one per (dynamics, t_I, budget) as :func:`_train_step`."""
+
+    @eqx.filter_jit
+    def evaluate(variant, phase, model, z0, ts, targets, key):
+        zs, steps, ok = dynamics.trajectory(model, z0, t_warmup, ts, max_steps)
+        keys = jax.random.split(key, ts.shape[0])
+        losses = jax.vmap(lambda z, y, k: variant.loss(phase, model, z, y, k))(zs, targets, keys)
+        images = jax.vmap(lambda z: variant.appearance(model, z))(zs)
+        return jnp.mean(losses), images, steps, ok
+
+    return evaluate
 
 
 def state_template(variant, cfg: TrainConfig, opt, it: int = 0) -> dict[str, Any]:

@@ -14,7 +14,7 @@ import pytest
 from ndae.ode.checkpoint import CHECKPOINT, RunError, load_checkpoint
 from ndae.ode.config import PhaseConfig
 from ndae.ode.exemplar import Exemplar
-from ndae.ode.projection import RGBVariant
+from ndae.ode.projection import VARIANTS, RGBVariant
 from ndae.ode.sample import load_run
 from ndae.ode.solve import StiffODEError
 from ndae.ode.supervision import Supervision
@@ -114,12 +114,19 @@ def test_loss_falls(spots_gif, tmp_path, tiny_config):
     assert last < 0.3 * first, (first, last)
 
 
+class NaNVariant(RGBVariant):
+    """An RGB variant whose loss is NaN: a class of its own, so that the training step compiled for it (steps are
+    shared by every run of a process with the same static arguments) is not the one other tests use."""
+
+    def loss(self, *args):
+        return super().loss(*args) * jnp.nan
+
+
 def test_nan_loss_stops_and_keeps_last_checkpoint(spots_gif, tmp_path, tiny_config, monkeypatch):
     run = tmp_path / "run"
     train(spots_gif, run, tiny_config, progress=False, stop_after=4)
     before = (run / CHECKPOINT).read_bytes()
-    original = RGBVariant.loss
-    monkeypatch.setattr(RGBVariant, "loss", lambda self, *a: original(self, *a) * jnp.nan)
+    monkeypatch.setitem(VARIANTS, "rgb", NaNVariant)
     with pytest.raises(NaNLossError, match="iteration 4") as e:
         train(spots_gif, run, tiny_config, progress=False, resume=True)
     assert "\n" not in str(e.value) and "untouched" in str(e.value)
@@ -157,7 +164,9 @@ def test_run_folder_errors(spots_gif, tmp_path, tiny_config):
 
 
 def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
-    """Times are traced: after the first iteration, new supervision times (and refreshes) reuse the compiled step."""
+    """Times are traced: after the first iteration, new supervision times (and refreshes) reuse the compiled step;
+    a second run of the same shapes and loss in the process (a resume, another learning rate) compiles neither its
+    step nor its inference loss again."""
     from ndae.ode import train as T
 
     counts = []
@@ -181,7 +190,11 @@ def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
     with um.patch.object(T, "make_train_step", counting):
         train(spots_gif, tmp_path / "run", tiny_config, progress=False)
     assert len(counts) == 1 and tiny_config.iters >= 8  # one step function, many iterations with new times ...
-    assert compiled.count("jit(step)") == 1  # ... compiled once
+    # ... compiled once (none if a test before this one compiled it)
+    once = compiled.count("jit(step)"), compiled.count("jit(evaluate)")
+    assert once in ((1, 1), (0, 0))
+    train(spots_gif, tmp_path / "again", dataclasses.replace(tiny_config, lr=1e-2), progress=False)
+    assert (compiled.count("jit(step)"), compiled.count("jit(evaluate)")) == once
 
 
 def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
