@@ -2,15 +2,31 @@
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 from PIL import Image
 
 os.environ.setdefault("NDAE_OFFLINE", "1")  # never try to download VGG-19 from the tests
+
+# One XLA compilation cache on disk for the whole session, the `ndae` subprocesses included: the test modules (whose
+# in-memory compilations are dropped after each, below) and the subprocesses compile the same tiny programs again
+# and again. Outside the working tree; removed at exit.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="ndae-tests-xla-")
+    atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], True)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")  # the tiny programs too
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update(
+    "jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"])
+)
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -20,8 +36,6 @@ def _release_compiled_code():
     keeps the count to what one module needs."""
     yield
     import gc
-
-    import jax
 
     jax.clear_caches()
     gc.collect()
