@@ -20,8 +20,8 @@ from . import __version__
 from .checkpoint import CONFIG, RunError, write_json
 from .exemplar import MAX_FRAMES, load_exemplar
 from .features import WeightsSource, load_features
+from .host import host_info
 from .projection import RGBVariant
-from .train import host_info
 
 
 def framewise(

@@ -16,11 +16,9 @@ import dataclasses
 import functools
 import json
 import math
-import platform
 import sys
 import time
 from collections.abc import Callable
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +49,7 @@ from .config import TrainConfig
 from .dynamics import Dynamics, make_dynamics
 from .exemplar import Exemplar, load_exemplar, training_frames
 from .features import WeightsSource, load_features
+from .host import host_info
 from .memory import check_fits, train_bytes
 from .projection import Model, make_variant
 from .solve import check_solve
@@ -327,35 +326,6 @@ class _Loop:
                 p.set_lr()
             _preview(images, self.run / "previews" / f"iter_{i + 1:06d}.png")
         return rec
-
-
-LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optax", "numpy")
-
-
-def library_versions() -> dict[str, str]:
-    """The numerical libraries' versions: training is deterministic for one set of them, and XLA's fusions (so the
-    last bits of every step, and from there the whole run) change between releases."""
-    return {name: metadata.version(name) for name in LIBRARIES}
-
-
-def cpu_name() -> str:
-    """The host CPU's model name (what a CPU run's speed and last bits depend on; ``device.kind`` is only "cpu")."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
-
-
-def host_info() -> dict[str, Any]:
-    """Where a run was computed: the device (backend, kind, CPU model) and the numerical libraries' versions, so
-    that a number can be traced to the machine and releases that gave it."""
-    return {
-        "device": {"backend": jax.default_backend(), "kind": jax.devices()[0].device_kind, "cpu": cpu_name()},
-        "libraries": library_versions(),
-    }
 
 
 def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exemplar: Exemplar) -> dict[str, Any]:

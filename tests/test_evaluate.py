@@ -11,7 +11,7 @@ from conftest import RUSTING_STEEL
 from PIL import Image
 
 from ndae.metrics import non_straightness, realism
-from ndae.ode.train import cpu_name
+from ndae.ode.host import cpu_name
 from ndae.pipeline.cli import main
 
 
