@@ -382,7 +382,7 @@ from ndae.ode.train import train
 from ndae.ode.unet import UNetConfig
 cfg = dataclasses.replace(preset("rgb", "quick"), size=16, frames=12, unet=UNetConfig(channels=4, widths=(8, 16),
                           attention=False), phases=(PhaseConfig("global", 40, 3),), eval_every=20, checkpoint_every=3,
-                          features="random", lr=5e-3)
+                          features="random", lr=5e-3, distance="gram")
 train(sys.argv[1], sys.argv[2], cfg, resume=sys.argv[3] == "1", progress=False)
 """
 
@@ -394,7 +394,9 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_parameters(spots_gif
     env = {
         **os.environ,
         "NDAE_OFFLINE": "1",
-        "JAX_PLATFORMS": "cpu",  # later processes reuse the compiled code
+        # later processes reuse the compiled code; the script trains on the Gram loss, whose step XLA can cache (the
+        # SWD's step calls back into NumPy to sort, and a program with a host callback is never cached)
+        "JAX_PLATFORMS": "cpu",
         "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "xla"),
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
     }
