@@ -113,10 +113,11 @@ def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamic
     return _train_step(opt.update, float(cfg.kinetic), dynamics)
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=8)
 def _train_step(update: Callable, kinetic: float, dynamics: Dynamics) -> Callable:
-    """One step function per (optimiser, penalty, dynamics), so that runs of one process share its compilations
-    (a resumed run, a benchmark's seeds, a test module's runs): the rest of what it depends on is its arguments."""
+    """One step function per (optimiser, penalty, dynamics), so that runs of one process share its compilations (a
+    resumed run, another learning rate, another exemplar of the same preset and size): the rest of what it depends on
+    is its arguments (the variant's settings, the shapes), each compiled once."""
 
     @eqx.filter_jit
     def step(variant, phase: str, model: Model, opt_state, carry, t0, t1, target, key):
@@ -154,7 +155,7 @@ def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> 
     return inference
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=8)
 def _evaluate_trajectory(dynamics: Dynamics, t_warmup: float, max_steps: int) -> Callable:
     """The inference loss's jitted trajectory and scores, one per (dynamics, t_I, budget) as :func:`_train_step`."""
 
