@@ -394,12 +394,9 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_parameters(spots_gif
     env = {
         **os.environ,
         "NDAE_OFFLINE": "1",
-        # later processes reuse the compiled code; the script trains on the Gram loss, whose step XLA can cache (the
-        # SWD's step calls back into NumPy to sort, and a program with a host callback is never cached)
         "JAX_PLATFORMS": "cpu",
-        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "xla"),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-    }
+    }  # later processes load the compiled code from the session's XLA cache (conftest): the script trains on the
+    # Gram loss, whose step XLA can cache (the SWD's calls back into NumPy to sort, and XLA never caches a callback)
     cmd = lambda out, resume: [sys.executable, "-c", KILL_SCRIPT, str(spots_gif), str(out), resume]
     subprocess.run(cmd(tmp_path / "whole", "0"), check=True, env=env, capture_output=True)
     rng = np.random.default_rng(0)

@@ -187,14 +187,13 @@ def test_new_times_do_not_recompile(spots_gif, tmp_path, tiny_config):
             compiled.append(kw.get("fun_name")) if event.endswith("backend_compile_duration") else None
         )
     )
+    cfg = dataclasses.replace(tiny_config, penalty_weight=99.0)  # a loss of its own: no other test compiled it
     with um.patch.object(T, "make_train_step", counting):
-        train(spots_gif, tmp_path / "run", tiny_config, progress=False)
-    assert len(counts) == 1 and tiny_config.iters >= 8  # one step function, many iterations with new times ...
-    # ... compiled once (none if a test before this one compiled it)
-    once = compiled.count("jit(step)"), compiled.count("jit(evaluate)")
-    assert once in ((1, 1), (0, 0))
-    train(spots_gif, tmp_path / "again", dataclasses.replace(tiny_config, lr=1e-2), progress=False)
-    assert (compiled.count("jit(step)"), compiled.count("jit(evaluate)")) == once
+        train(spots_gif, tmp_path / "run", cfg, progress=False)
+    assert len(counts) == 1 and cfg.iters >= 8  # one step function, many iterations with new times ...
+    assert (compiled.count("jit(step)"), compiled.count("jit(evaluate)")) == (1, 1)  # ... compiled once
+    train(spots_gif, tmp_path / "again", dataclasses.replace(cfg, lr=1e-2), progress=False)
+    assert (compiled.count("jit(step)"), compiled.count("jit(evaluate)")) == (1, 1)
 
 
 def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
