@@ -1,10 +1,11 @@
 """Quality per CPU minute: train a preset on each exemplar from scratch, sample, and print the quality figures
 (metrics.figures) with Gram / SWD / non-straightness, solver steps and wall time, next to baselines measured in
-the same run: exemplar frame 0 repeated (static) and, with ``--framewise``, the frame-wise baseline.
+the same run: exemplar frame 0 repeated (static) and, with ``--framewise``, the frame-wise baseline in the same
+model (``--kind svbrdf``: each frame's maps optimised through the capture flash's render).
 
-    python benchmarks/quality.py EXEMPLAR [EXEMPLAR ...] [--kind rgb|svbrdf] [--preset quick] [--seeds K]
-                                 [--iters N] [--set FIELD=VALUE]... [--framewise [--framewise-frames K]]
-                                 [--out DIR] [--json]
+    python benchmarks/quality.py EXEMPLAR [EXEMPLAR ...] [--kind rgb|svbrdf] [--preset quick]
+                                 [--seeds K [--first-seed S]] [--iters N] [--set FIELD=VALUE]...
+                                 [--framewise [--framewise-frames K]] [--out DIR] [--json]
 
 Frames are sampled at the training size (svBRDF: centre-flash renders at the exemplar size) with as many frames
 as the exemplar has, and paired with the exemplar resized to that size. ``--framewise-frames K`` optimises the
@@ -119,7 +120,8 @@ def main() -> None:
     p.add_argument("exemplars", nargs="+")
     p.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     p.add_argument("--preset", default="quick")
-    p.add_argument("--seeds", type=_positive, default=1, metavar="K", help="train seeds 0..K-1 of each exemplar")
+    p.add_argument("--seeds", type=_positive, default=1, metavar="K", help="train K seeds of each exemplar")
+    p.add_argument("--first-seed", type=int, default=0, metavar="S", help="the first of them (default 0)")
     p.add_argument("--iters", type=int, help="override the preset's iteration count")
     p.add_argument(
         "--set",
@@ -144,7 +146,7 @@ def main() -> None:
     rows = []
     for exemplar in a.exemplars:
         ex = None
-        for seed in range(a.seeds):
+        for seed in range(a.first_seed, a.first_seed + a.seeds):
             row, ex = train_and_score(exemplar, a.kind, a.preset, seed, a.iters, Path(a.out), features, dict(a.set))
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
@@ -175,12 +177,15 @@ def main() -> None:
                     fallback=cfg.fallback_features,
                     progress=False,
                     weights=weights,
+                    kind=a.kind,
+                    brdf=cfg.brdf,
+                    config=cfg,
                 )
             target = ex if k == len(ex) else load_exemplar(exemplar, ex.shape[1], k, 0.0, 1.0).frames
             rows.append(
                 {
                     "exemplar": name,
-                    "method": f"frame-wise ({info['feature_net']['features']}"
+                    "method": f"frame-wise {a.kind} ({info['feature_net']['features']}"
                     + (")" if k == len(ex) else f", {k} of {len(ex)} frames)"),
                     "train_s": info["seconds"],
                     **scores(features, load_framewise(folder)[1], target),

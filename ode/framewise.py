@@ -1,14 +1,22 @@
 """The frame-wise baseline of the paper (Gatys-style): every exemplar frame is synthesised on its own by optimising
-an image from one fixed noise image against that frame's features with the training loss (SWD by default). Frames
-are realistic one by one but unrelated to each other in time: the coherence gap the ODE closes.
+from one fixed noise state against that frame with the training loss (SWD by default). Frames are realistic one by
+one but unrelated to each other in time: the coherence gap the ODE closes.
 
-A baseline run folder holds ``config.json`` (``kind: framewise``) and ``frames/frame_NNNN.png``; ``ndae evaluate``
-reads it like any run.
+Two kinds, the two variants' models without the ODE: ``rgb`` optimises the image itself; ``svbrdf`` optimises
+svBRDF maps and the flash's intensity per frame with the svBRDF variant's local loss on the whole frame (its
+render under the capture flash against the photograph, the mean-colour term and the range penalty): a per-frame
+svBRDF capture, the kind of baseline the paper's svBRDF comparison uses, whose maps relight under novel flashes.
+
+A baseline run folder holds ``config.json`` (``kind: framewise``, ``model: rgb | svbrdf``) and
+``frames/frame_NNNN.png`` (svBRDF: the centre-flash renders, the novel flashes in ``relit/<light>/`` and the maps in
+``maps.npz``); ``ndae evaluate`` reads it like any run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
@@ -21,7 +29,41 @@ from .checkpoint import CONFIG, RunError, write_json
 from .exemplar import MAX_FRAMES, load_exemplar
 from .features import WeightsSource, load_features
 from .host import host_info
-from .projection import RGBVariant
+from .projection import Model, RGBVariant, SVBRDFVariant, svbrdf_channels
+
+KINDS = ("rgb", "svbrdf")
+MAPS = "maps.npz"
+
+
+def _per_frame(loss: Callable, prepare: Callable, init, iters: int, lr: float):
+    """All ``iters`` Adam steps on one frame in one compiled loop (no per-step Python dispatch), from ``init``, of
+    ``loss(params, prepare(target), key)``: (the optimised parameters, the last loss)."""
+    opt = optax.adam(lr)
+
+    @jax.jit
+    def optimise(target: jax.Array, key: jax.Array):
+        prepared = prepare(target)
+
+        def body(carry, k):
+            x, state = carry
+            value, g = jax.value_and_grad(loss)(x, prepared, k)
+            updates, state = opt.update(g, state, x)
+            return (optax.apply_updates(x, updates), state), value
+
+        (x, _), values = jax.lax.scan(body, (init, opt.init(init)), jax.random.split(key, iters))
+        return x, values[-1]
+
+    return optimise
+
+
+def svbrdf_frame_variant(feats, size: int, cfg=None, brdf: str = "anisotropic", distance: str = "swd") -> SVBRDFVariant:
+    """The variant of an svBRDF config (default: the quick preset with ``brdf``) on whole ``size`` frames, one crop
+    of the frame's size: the loss a frame-wise svBRDF baseline minimises."""
+    from .config import configured, with_brdf
+
+    cfg = configured("svbrdf", "quick", brdf=brdf) if cfg is None else with_brdf(cfg, brdf)
+    cfg = dataclasses.replace(cfg, size=size, crop=size, crops=1, distance=distance)
+    return SVBRDFVariant.from_config(cfg, feats)
 
 
 def framewise(
@@ -37,50 +79,54 @@ def framewise(
     seed: int = 0,
     progress: bool = True,
     weights: WeightsSource = WeightsSource(),
+    kind: str = "rgb",
+    brdf: str = "anisotropic",
+    config=None,
 ) -> dict:
-    """The frame-wise baseline into the output folder ``out`` (an :class:`export.outdir.OutputFolder`).
-    ``features`` / ``fallback`` as a run's config (``pca``: from these frames), so that a baseline compared with a
-    run optimises the same loss the run trained on."""
+    """The frame-wise baseline of ``kind`` (rgb, svbrdf) into the output folder ``out`` (an
+    :class:`export.outdir.OutputFolder`). ``features`` / ``fallback`` (and for svBRDF the loss weights of the
+    training ``config``, by default the quick preset's) as a run's, so that a baseline compared with a run
+    optimises the same loss the run trained on."""
     from tqdm import tqdm
 
     from ndae.export.media import write_png_sequence
 
+    if kind not in KINDS:
+        raise ValueError(f"unknown frame-wise kind '{kind}' ({', '.join(KINDS)})")
     if (out.root / CONFIG).exists():
         raise RunError(f"{out.root}: already holds a run; choose another --out")
     ex = load_exemplar(exemplar_path, size, frames or MAX_FRAMES, 0.0, 1.0)
     feats = load_features(features, seed=seed, fallback=fallback, exemplar=ex.frames, weights=weights)
-    opt = optax.adam(lr)
-    noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
+    if kind == "rgb":
+        loss = RGBVariant(feats, distance=distance).image_loss  # the RGB training loss, on the image itself
+        noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
+        optimise = _per_frame(loss, feats, noise, iters, lr)
+    else:
+        variant = svbrdf_frame_variant(feats, size, config, brdf, distance)
+        state = variant.noise(jax.random.PRNGKey(seed), size, svbrdf_channels(brdf))
+        params = (state, jnp.log(jnp.float32(variant.intensity_init)))
 
-    loss = RGBVariant(feats, distance=distance).image_loss  # the RGB training loss, on the image itself
+        def loss(p, target, key):
+            return variant.loss("local", _model(p), p[0], target, key)
 
-    @jax.jit
-    def optimise(target: jax.Array, key: jax.Array):
-        """All ``iters`` Adam steps of one frame in one compiled loop (no per-step Python dispatch)."""
-        target_feats = feats(target)
-
-        def body(carry, k):
-            x, state = carry
-            value, g = jax.value_and_grad(loss)(x, target_feats, k)
-            updates, state = opt.update(g, state, x)
-            return (optax.apply_updates(x, updates), state), value
-
-        (x, _), values = jax.lax.scan(body, (noise, opt.init(noise)), jax.random.split(key, iters))
-        return x, values[-1]
+        optimise = _per_frame(loss, lambda target: target, params, iters, lr)
 
     result, losses = [], []
     tic = time.perf_counter()
     for i in tqdm(range(len(ex.frames)), desc="framewise", unit="frame", disable=not progress, dynamic_ncols=True):
         x, value = optimise(jnp.asarray(ex.frames[i]), jax.random.PRNGKey(seed + 1))
-        result.append(np.clip(np.asarray(x), 0.0, 1.0))
+        result.append(x)
         losses.append(float(value))
     seconds = time.perf_counter() - tic
-    write_png_sequence(np.stack(result), out.sequence("frames", len(result)))
+    extra = {} if kind == "rgb" else _write_svbrdf(out, variant, result)
+    images = [np.asarray(x) if kind == "rgb" else np.asarray(variant.render(_model(x), x[0])) for x in result]
+    write_png_sequence(np.clip(np.stack(images), 0.0, 1.0), out.sequence("frames", len(images)))
     info = {
         "kind": "framewise",
+        "model": kind,
         "exemplar": str(Path(exemplar_path).resolve()),
         "size": size,
-        "frames": len(result),
+        "frames": len(images),
         "iters_per_frame": iters,
         "lr": lr,
         "distance": distance,
@@ -88,6 +134,7 @@ def framewise(
         "feature_net": feats.info,
         "exemplar_times": ex.times.tolist(),
         "final_losses": losses,
+        **extra,
         "seconds": round(seconds, 2),
         "ndae_version": __version__,
         **host_info(),
@@ -96,8 +143,29 @@ def framewise(
     return info
 
 
-def load_framewise(run_dir: str | Path) -> tuple[dict, np.ndarray]:
-    """A baseline run's config and its frames (N, S, S, 3) in [0, 1]."""
+def _model(params) -> Model:
+    """A frame's flash intensity as the svBRDF variant reads it (no vector field: the state is optimised itself)."""
+    return Model(None, {"log_intensity": params[1]})
+
+
+def _write_svbrdf(out, variant: SVBRDFVariant, result: list) -> dict:
+    """Each frame's maps (``maps.npz``: diffuse, specular, roughness, height, float16) and its renders under the
+    novel flashes (``relit/<light>/``); the learnt flash intensities for the config."""
+    from ndae.export.media import write_png_sequence
+    from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
+
+    maps = [variant.maps(x[0]) for x in result]
+    arrays = {f: np.stack([np.asarray(getattr(m, f)) for m in maps]).astype(np.float16) for f in maps[0]._fields}
+    np.savez_compressed(out.path(MAPS), **arrays)
+    for light in NOVEL_LIGHTS:
+        renders = [np.asarray(variant.render(_model(x), x[0], LIGHTS[light])) for x in result]
+        write_png_sequence(np.clip(np.stack(renders), 0.0, 1.0), out.sequence(f"relit/{light}", len(renders)))
+    return {"brdf": variant.brdf, "light_intensities": [float(jnp.exp(x[1])) for x in result]}
+
+
+def load_framewise(run_dir: str | Path, sub: str = "frames") -> tuple[dict, np.ndarray]:
+    """A baseline run's config and its frames (N, S, S, 3) in [0, 1] (``sub``: ``relit/<light>`` for an svBRDF
+    baseline's novel flashes)."""
     from PIL import Image
 
     from .checkpoint import read_config
@@ -109,7 +177,7 @@ def load_framewise(run_dir: str | Path) -> tuple[dict, np.ndarray]:
     n = info.get("frames")
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:
         raise RunError(f"{run / CONFIG}: 'frames' must be a positive integer, got {n!r}")
-    paths = [run / "frames" / f"frame_{i:04d}.png" for i in range(info["frames"])]
+    paths = [run / sub / f"frame_{i:04d}.png" for i in range(info["frames"])]
     missing = [p for p in paths if not p.exists()]
     if missing:
         raise RunError(f"{missing[0]}: missing baseline frame")

@@ -28,9 +28,10 @@ CENTRE_LIGHT = renderer.LIGHTS["centre"]  # the capture flash, next to the lens
 
 
 class Model(eqx.Module):
-    """Everything that is trained: the vector field, plus per-variant scalars (e.g. the flash's log-intensity)."""
+    """Everything that is trained: the vector field, plus per-variant scalars (e.g. the flash's log-intensity).
+    A frame-wise baseline optimises states directly and has no field."""
 
-    field: UNet
+    field: UNet | None
     extra: dict
 
     def __call__(self, t, z):

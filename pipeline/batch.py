@@ -309,10 +309,12 @@ def _outputs(job: Job, folder: Path, export: bool, evaluate: bool, weights) -> d
 
 def worker_env(cpus: float, gpus: float) -> dict[str, str]:
     """Environment of a task's worker: XLA on one thread for one CPU (no flag sizes XLA's CPU pool to N > 1, so
-    larger requests are a reservation and XLA uses the node's cores); the CPU backend only without a GPU."""
+    larger requests are a reservation and XLA uses the node's cores), after the caller's own XLA_FLAGS; the CPU
+    backend only without a GPU."""
     env = {"OMP_NUM_THREADS": str(max(1, int(cpus)))}
     if cpus <= 1:
-        env["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        one = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        env["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {one}".strip()
     if not gpus:
         env["JAX_PLATFORMS"] = "cpu"
     if os.environ.get(TEST_EXIT_AFTER):

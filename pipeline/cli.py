@@ -316,7 +316,17 @@ def _add_evaluation(sub, shared) -> None:
     )
     b.add_argument("method", choices=["framewise"])
     b.add_argument("exemplar")
-    b.add_argument("--out", required=True, help="baseline run folder (config.json, frames/)")
+    b.add_argument(
+        "--out", required=True, help="baseline run folder (config.json, frames/; svbrdf: relit/<light>/, maps.npz)"
+    )
+    b.add_argument(
+        "--kind",
+        choices=["rgb", "svbrdf"],
+        default="rgb",
+        help="rgb: optimise each frame's image; svbrdf: each frame's maps and flash intensity, rendered under the "
+        "capture flash against a flash-lit exemplar (a per-frame svBRDF capture that relights)",
+    )
+    b.add_argument("--brdf", choices=["anisotropic", "isotropic"], default="anisotropic", help="svbrdf: the BRDF")
     b.add_argument("--size", type=_positive, default=32)
     b.add_argument("--frames", type=_positive, help="frames (default: the exemplar's, at most 100)")
     b.add_argument("--iters", type=_positive, default=200, help="optimisation steps per frame")

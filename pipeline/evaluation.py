@@ -46,10 +46,12 @@ def cmd_baseline(a) -> dict:
             features=a.features or "auto",
             seed=a.seed,
             weights=a.weights,
+            kind=a.kind,
+            brdf=a.brdf,
         )
     print(
-        f"frame-wise baseline: {info['frames']} frames at {info['size']}x{info['size']}, {info['iters_per_frame']} "
-        f"steps each, in {info['seconds']:.1f} s -> {a.out}/frames"
+        f"frame-wise {a.kind} baseline: {info['frames']} frames at {info['size']}x{info['size']}, "
+        f"{info['iters_per_frame']} steps each, in {info['seconds']:.1f} s -> {a.out}/frames"
     )
     return info
 
@@ -69,9 +71,10 @@ def variant_label(meta: dict) -> str:
 
 
 def _method_frames(run: Path):
-    """(kind, label, frames (N, S, S, 3), times in [0, 1], a function light -> frames for svBRDF runs, size, the
-    run's config)."""
+    """(kind, label, frames (N, S, S, 3), times in [0, 1], a function from a novel light's name to frames for
+    svBRDF runs, size, the run's config)."""
     from ndae.ode.checkpoint import read_config
+    from ndae.renderer.geometry import LIGHTS
 
     meta = read_config(run)
     if meta.get("kind") == "framewise":
@@ -79,6 +82,9 @@ def _method_frames(run: Path):
 
         info, frames = load_framewise(run)
         times = np.asarray(info["exemplar_times"])
+        if info.get("model") == "svbrdf":
+            relit = lambda light: load_framewise(run, f"relit/{light}")[1]  # noqa: E731
+            return "framewise", "frame-wise svBRDF (per-frame maps)", frames, times, relit, info["size"], info
         return "framewise", "frame-wise (Gatys-style)", frames, times, None, info["size"], info
     from ndae.ode.sample import render_frames, sample
 
@@ -87,7 +93,7 @@ def _method_frames(run: Path):
     unit = (times - cfg.t_start) / (cfg.t_end - cfg.t_start)
     sampled = sample(loaded, size, times, seed=0)
     maps = sampled.maps()
-    relight = None if maps is None else (lambda xy: render_frames(loaded, maps, xy))
+    relight = None if maps is None else (lambda light: render_frames(loaded, maps, LIGHTS[light]))
     return cfg.kind, f"ndae {loaded.variant.label} ({cfg.preset})", sampled.images(), unit, relight, size, meta
 
 
@@ -133,7 +139,7 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
     from ndae.metrics.figures import DESCRIPTIONS, figures
     from ndae.ode.exemplar import MAX_FRAMES, load_exemplar
     from ndae.ode.features import WeightsSource, load_features
-    from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
+    from ndae.renderer.geometry import NOVEL_LIGHTS
 
     if relit_gt:  # bad input fails before any sampling
         for light in NOVEL_LIGHTS:
@@ -157,7 +163,6 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
         r = realism(features, frames, targets, seed=seed)
         row = {
             "method": label,
-            "variant": variant_label(meta),
             "run": str(Path(run).resolve()),
             "kind": kind,
             "size": size,
@@ -167,6 +172,8 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
             "non_straightness": non_straightness(features, frames),
             **figures(frames, ex.frames, seed=seed).to_dict(),
         }
+        if kind != "framewise":  # a baseline has no variant of the model
+            row["variant"] = variant_label(meta)
         split = frame_split(meta, ex, unit)
         if split is not None:
             row["frames_split"] = {}
@@ -178,7 +185,7 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
             novel = {}
             for light in NOVEL_LIGHTS:
                 gt = frames_of(str(Path(relit_gt) / light), size)
-                novel[light] = realism(features, relight(LIGHTS[light]), gt.frames[gt.index_at(unit)], seed=seed)
+                novel[light] = realism(features, relight(light), gt.frames[gt.index_at(unit)], seed=seed)
             row["gram_novel"] = float(np.mean([v["gram"] for v in novel.values()]))
             row["swd_novel"] = float(np.mean([v["swd"] for v in novel.values()]))
             row["novel_per_light"] = {k: {"gram": v["gram"], "swd": v["swd"]} for k, v in novel.items()}

@@ -9,12 +9,19 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import jax
-import numpy as np
-import pytest
-from PIL import Image
-
+# XLA's LLVM back end at optimisation level 0 for the suite and its subprocesses: it compiles the tiny programs in
+# about half the time (a cold tiny RGB run 23 s against 43 s), which is most of what the suite does. The last bits
+# then differ from a default build, as they differ from one CPU to another; every test asserts properties that hold
+# within one setting (a resume is bit-identical to an uninterrupted run, a parity within its tolerance). Set
+# xla_backend_optimization_level in XLA_FLAGS yourself to test another level.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
 os.environ.setdefault("NDAE_OFFLINE", "1")  # never try to download VGG-19 from the tests
+
+import jax  # noqa: E402  (after XLA_FLAGS: the back end reads them once)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from PIL import Image  # noqa: E402
 
 # One XLA compilation cache on disk for the whole session, the `ndae` subprocesses included: the test modules (whose
 # in-memory compilations are dropped after each, below) and the subprocesses compile the same tiny programs again

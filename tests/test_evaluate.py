@@ -158,7 +158,8 @@ def test_framewise_baseline_and_evaluating_it_with_an_ode_run(trained_run, tmp_p
         == 0
     )
     cfg = json.loads((base / "config.json").read_text())
-    assert cfg["kind"] == "framewise" and cfg["frames"] == 4 and len(list((base / "frames").glob("*.png"))) == 4
+    assert cfg["kind"] == "framewise" and cfg["model"] == "rgb" and cfg["frames"] == 4
+    assert len(list((base / "frames").glob("*.png"))) == 4 and not (base / "relit").exists()
     assert cfg["final_losses"][0] < 5.0
     assert cfg["libraries"]["jax"] == jax.__version__ and cfg["device"]["cpu"] == cpu_name()  # traceable numbers
     out = tmp_path / "m.json"
@@ -178,6 +179,50 @@ def test_framewise_baseline_takes_the_quick_presets_pca_features(spots_gif, tmp_
     assert main([*args, "--iters", "5", "--features", "pca"]) == 0
     cfg = json.loads((base / "config.json").read_text())
     assert cfg["feature_net"]["features"] == "exemplar-pca-v1" and cfg["frames"] == 2
+
+
+def test_svbrdf_framewise_baseline_fits_each_frames_maps_relights_them_and_is_evaluated(tmp_path):
+    """The svBRDF frame-wise baseline optimises each frame's maps and flash intensity; its frames are the centre
+    renders of the maps it writes, its relit frames their renders under the novel flashes, and `ndae evaluate`
+    scores both against the ground truth."""
+    from ndae.ode.exemplar import load_exemplar
+    from ndae.renderer import SvbrdfMaps, render_footprint
+    from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
+
+    gt = tmp_path / "gt"
+    assert main(["synth", "patina", "--out", str(gt), "--size", "16", "--frames", "3"]) == 0
+    base = tmp_path / "fw"
+    args = ["baseline", "framewise", str(gt / "exemplar"), "--kind", "svbrdf", "--out", str(base), "--size", "16"]
+    assert main([*args, "--iters", "60", "--features", "random"]) == 0
+    cfg = json.loads((base / "config.json").read_text())
+    assert cfg["model"] == "svbrdf" and cfg["brdf"] == "anisotropic" and cfg["frames"] == 3
+    maps = np.load(base / "maps.npz")
+    assert {k: maps[k].shape for k in maps.files} == {
+        "diffuse": (3, 16, 16, 3),
+        "specular": (3, 16, 16, 3),
+        "roughness": (3, 16, 16, 2),
+        "height": (3, 16, 16),
+    }
+    ex = load_exemplar(gt / "exemplar", 16, 3, 0.0, 1.0).frames
+    frames = np.stack([np.asarray(Image.open(p), np.float32) / 255 for p in sorted((base / "frames").glob("*.png"))])
+    # each frame is fitted to its own exemplar frame: its mean colour is nearer to that frame's than to the others'
+    means, ex_means = frames.mean(axis=(1, 2)), ex.mean(axis=(1, 2))
+    dist = np.abs(means[:, None] - ex_means[None]).sum(-1)
+    assert (dist.argmin(axis=1) == [0, 1, 2]).all() and dist.diagonal().max() < 0.05
+    for light, folder in [("centre", base / "frames")] + [(n, base / "relit" / n) for n in NOVEL_LIGHTS]:
+        i = 2
+        m = SvbrdfMaps(
+            *(jax.numpy.asarray(maps[k][i], np.float32) for k in ("diffuse", "specular", "roughness", "height"))
+        )
+        render = np.asarray(render_footprint(m, 16, 0, 0, LIGHTS[light], cfg["light_intensities"][i]))
+        png = np.asarray(Image.open(folder / f"frame_{i:04d}.png"), np.float32) / 255
+        assert np.abs(render - png).max() < 4 / 255, light  # float16 maps, 8-bit frames
+    out = tmp_path / "m.json"
+    args = ["evaluate", str(base), "--exemplar", str(gt / "exemplar"), "--relit-gt", str(gt / "relit")]
+    assert main([*args, "--out", str(out), "--features", "random"]) == 0
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["kind"] == "framewise" and row["method"] == "frame-wise svBRDF (per-frame maps)" and "variant" not in row
+    assert set(row["novel_per_light"]) == set(NOVEL_LIGHTS) and row["gram_novel"] > 0 and np.isfinite(row["swd_novel"])
 
 
 def test_evaluate_svbrdf_with_relit_ground_truth(svbrdf_run, tmp_path):
