@@ -148,6 +148,18 @@ class OutputFolder:
         """Claim ``sub/prefix_0000.ext`` ... for ``n`` frames."""
         return [self.path(f"{sub}/{prefix}_{i:04d}.{ext}" if sub else f"{prefix}_{i:04d}.{ext}") for i in range(n)]
 
+    def discard(self, rel: str) -> None:
+        """Remove a file this command wrote for its own use only (resume data), and the folders it leaves empty."""
+        rel = PurePosixPath(rel).as_posix()
+        if rel in self.written:
+            self.written.discard(rel)
+            p = self.root / rel
+            p.unlink(missing_ok=True)
+            parent = p.parent
+            while parent != self.root and parent.is_dir() and not any(parent.iterdir()):
+                parent.rmdir()
+                parent = parent.parent
+
     def within(self, sub: str) -> Subfolder:
         """The same output seen from its folder ``sub``: a writer of one command's layout can fill a part of
         another's (the demo's ``sample/``), under this folder's one marker."""

@@ -15,6 +15,8 @@ A baseline run folder holds ``config.json`` (``kind: framewise``, ``model: rgb |
 from __future__ import annotations
 
 import dataclasses
+import io
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,7 +27,7 @@ import numpy as np
 import optax
 
 from . import __version__
-from .checkpoint import CONFIG, RunError, write_json
+from .checkpoint import CONFIG, RunError, atomic_write_bytes, loads_strict, write_json
 from .exemplar import MAX_FRAMES, load_exemplar
 from .features import WeightsSource, load_features
 from .host import host_info
@@ -33,6 +35,7 @@ from .projection import Model, RGBVariant, SVBRDFVariant, svbrdf_channels
 
 KINDS = ("rgb", "svbrdf")
 MAPS = "maps.npz"
+PROGRESS = "progress"  # the finished frames of a baseline being made (resume data)
 
 
 def _per_frame(loss: Callable, prepare: Callable, init, iters: int, lr: float):
@@ -56,14 +59,68 @@ def _per_frame(loss: Callable, prepare: Callable, init, iters: int, lr: float):
     return optimise
 
 
-def svbrdf_frame_variant(feats, size: int, cfg=None, brdf: str = "anisotropic", distance: str = "swd") -> SVBRDFVariant:
-    """The variant of an svBRDF config (default: the quick preset with ``brdf``) on whole ``size`` frames, one crop
-    of the frame's size: the loss a frame-wise svBRDF baseline minimises."""
+def svbrdf_frame_config(size: int, cfg=None, brdf: str = "anisotropic", distance: str = "swd"):
+    """An svBRDF config (default: the quick preset with ``brdf``) on whole ``size`` frames, one crop of the frame's
+    size: its variant's local loss is what a frame-wise svBRDF baseline minimises."""
     from .config import configured, with_brdf
 
     cfg = configured("svbrdf", "quick", brdf=brdf) if cfg is None else with_brdf(cfg, brdf)
-    cfg = dataclasses.replace(cfg, size=size, crop=size, crops=1, distance=distance)
-    return SVBRDFVariant.from_config(cfg, feats)
+    return dataclasses.replace(cfg, size=size, crop=size, crops=1, distance=distance)
+
+
+class _Progress:
+    """Each finished frame's parameters, loss and seconds in ``progress/frame_NNNN.npz`` (written once, atomically)
+    beside the settings they were made with (``progress/settings.json``), so that an interrupted baseline resumes
+    where it stopped and ends exactly as an uninterrupted one; removed when the baseline is written."""
+
+    def __init__(self, out, settings: dict, init, resume: bool):
+        self.out, self.settings = out, json.loads(json.dumps(settings))
+        self.leaves, self.treedef = jax.tree_util.tree_flatten(init)
+        path = out.root / PROGRESS / "settings.json"
+        if resume:
+            if not path.is_file():
+                raise RunError(f"{path}: no interrupted baseline to resume here (run without --resume)")
+            try:
+                found = loads_strict(path.read_text())
+            except (ValueError, UnicodeDecodeError):
+                raise RunError(f"{path}: not valid JSON; start again in a new --out") from None
+            if found != self.settings:
+                raise RunError(f"{path}: the baseline there was started with other settings; use them, or a new --out")
+            for tmp in path.parent.glob("*.tmp"):  # what a kill in the middle of a write leaves (ours only)
+                if tmp.name.startswith(("frame_", "settings.json.")):
+                    tmp.unlink()
+        write_json(out.path(f"{PROGRESS}/settings.json"), self.settings)
+
+    def _name(self, i: int) -> str:
+        return f"{PROGRESS}/frame_{i:04d}.npz"
+
+    def done(self) -> list[tuple]:
+        """(parameters, loss, seconds) of the frames finished in order from frame 0."""
+        found = []
+        while (path := self.out.root / self._name(len(found))).is_file():
+            self.out.path(self._name(len(found)))  # this output's file now (removed with the rest at the end)
+            try:
+                with np.load(path) as f:
+                    leaves = [jnp.asarray(f[f"p{k}"]) for k in range(len(self.leaves))]
+                    loss, seconds = float(f["loss"]), float(f["seconds"])
+            except Exception as e:  # a file that is not what this baseline wrote
+                raise RunError(f"{path}: unreadable ({e.__class__.__name__}); delete it to optimise it again") from None
+            if [a.shape for a in leaves] != [a.shape for a in self.leaves]:
+                raise RunError(f"{path}: holds arrays of other shapes than this baseline's; delete it")
+            found.append((self.treedef.unflatten(leaves), loss, seconds))
+        return found
+
+    def save(self, i: int, params, loss: float, seconds: float) -> None:
+        arrays = {f"p{k}": np.asarray(v) for k, v in enumerate(jax.tree_util.tree_leaves(params))}
+        buf = io.BytesIO()
+        np.savez(buf, loss=loss, seconds=seconds, **arrays)
+        atomic_write_bytes(self.out.path(self._name(i)), buf.getvalue())
+
+    def remove(self, n: int) -> None:
+        """The resume data of ``n`` frames, once the baseline is written."""
+        for i in range(n):
+            self.out.discard(self._name(i))
+        self.out.discard(f"{PROGRESS}/settings.json")
 
 
 def framewise(
@@ -82,11 +139,13 @@ def framewise(
     kind: str = "rgb",
     brdf: str = "anisotropic",
     config=None,
+    resume: bool = False,
 ) -> dict:
     """The frame-wise baseline of ``kind`` (rgb, svbrdf) into the output folder ``out`` (an
     :class:`export.outdir.OutputFolder`). ``features`` / ``fallback`` (and for svBRDF the loss weights of the
     training ``config``, by default the quick preset's) as a run's, so that a baseline compared with a run
-    optimises the same loss the run trained on."""
+    optimises the same loss the run trained on. ``resume``: go on with the frames an interrupted baseline in ``out``
+    left (same settings); the result is the uninterrupted one's."""
     from tqdm import tqdm
 
     from ndae.export.media import write_png_sequence
@@ -97,27 +156,37 @@ def framewise(
         raise RunError(f"{out.root}: already holds a run; choose another --out")
     ex = load_exemplar(exemplar_path, size, frames or MAX_FRAMES, 0.0, 1.0)
     feats = load_features(features, seed=seed, fallback=fallback, exemplar=ex.frames, weights=weights)
+    settings = {"kind": kind, "exemplar": str(Path(exemplar_path).resolve()), "frames": len(ex.frames)}
+    settings.update(size=size, iters=iters, lr=lr, distance=distance, seed=seed, feature_net=feats.info)
     if kind == "rgb":
         loss = RGBVariant(feats, distance=distance).image_loss  # the RGB training loss, on the image itself
-        noise = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
-        optimise = _per_frame(loss, feats, noise, iters, lr)
+        init = jax.random.uniform(jax.random.PRNGKey(seed), (size, size, 3))
+        optimise = _per_frame(loss, feats, init, iters, lr)
     else:
-        variant = svbrdf_frame_variant(feats, size, config, brdf, distance)
+        cfg = svbrdf_frame_config(size, config, brdf, distance)
+        settings["loss"] = cfg.to_dict()
+        variant = SVBRDFVariant.from_config(cfg, feats)
         state = variant.noise(jax.random.PRNGKey(seed), size, svbrdf_channels(brdf))
-        params = (state, jnp.log(jnp.float32(variant.intensity_init)))
+        init = (state, jnp.log(jnp.float32(variant.intensity_init)))
 
         def loss(p, target, key):
             return variant.loss("local", _model(p), p[0], target, key)
 
-        optimise = _per_frame(loss, lambda target: target, params, iters, lr)
+        optimise = _per_frame(loss, lambda target: target, init, iters, lr)
 
-    result, losses = [], []
-    tic = time.perf_counter()
-    for i in tqdm(range(len(ex.frames)), desc="framewise", unit="frame", disable=not progress, dynamic_ncols=True):
+    saved = _Progress(out, settings, init, resume)
+    done = saved.done() if resume else []
+    result, losses, seconds = [d[0] for d in done], [d[1] for d in done], sum(d[2] for d in done)
+    bar = tqdm(total=len(ex.frames), initial=len(done), desc="framewise", unit="frame", disable=not progress)
+    for i in range(len(done), len(ex.frames)):
+        tic = time.perf_counter()
         x, value = optimise(jnp.asarray(ex.frames[i]), jax.random.PRNGKey(seed + 1))
         result.append(x)
         losses.append(float(value))
-    seconds = time.perf_counter() - tic
+        seconds += time.perf_counter() - tic
+        saved.save(i, x, losses[-1], time.perf_counter() - tic)
+        bar.update()
+    bar.close()
     extra = {} if kind == "rgb" else _write_svbrdf(out, variant, result)
     images = [np.asarray(x) if kind == "rgb" else np.asarray(variant.render(_model(x), x[0])) for x in result]
     write_png_sequence(np.clip(np.stack(images), 0.0, 1.0), out.sequence("frames", len(images)))
@@ -140,6 +209,7 @@ def framewise(
         **host_info(),
     }
     write_json(out.path(CONFIG), info)
+    saved.remove(len(result))
     return info
 
 

@@ -327,6 +327,12 @@ def _add_evaluation(sub, shared) -> None:
         "capture flash against a flash-lit exemplar (a per-frame svBRDF capture that relights)",
     )
     b.add_argument("--brdf", choices=["anisotropic", "isotropic"], default="anisotropic", help="svbrdf: the BRDF")
+    b.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with the frames an interrupted baseline in --out finished (same settings); its result is the "
+        "uninterrupted one's",
+    )
     b.add_argument("--size", type=_positive, default=32)
     b.add_argument("--frames", type=_positive, help="frames (default: the exemplar's, at most 100)")
     b.add_argument("--iters", type=_positive, default=200, help="optimisation steps per frame")

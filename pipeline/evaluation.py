@@ -36,7 +36,8 @@ def cmd_baseline(a) -> dict:
     from ndae.export.outdir import OutputFolder
     from ndae.ode.framewise import framewise
 
-    with OutputFolder.open(a.out, "baseline", overwrite=a.overwrite) as out:
+    # resuming after a kill (no marker yet) writes into the folder the interrupted baseline left
+    with OutputFolder.open(a.out, "baseline", overwrite=a.overwrite or a.resume) as out:
         info = framewise(
             a.exemplar,
             out,
@@ -48,6 +49,7 @@ def cmd_baseline(a) -> dict:
             weights=a.weights,
             kind=a.kind,
             brdf=a.brdf,
+            resume=a.resume,
         )
     print(
         f"frame-wise {a.kind} baseline: {info['frames']} frames at {info['size']}x{info['size']}, "

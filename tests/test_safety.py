@@ -437,6 +437,45 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_parameters(spots_gif
     assert iters == list(range(40)), "log lines lost or repeated"
 
 
+def test_framewise_baseline_killed_then_resumed_equals_an_uninterrupted_one(spots_gif, tmp_path, capsys):
+    """SIGKILL a frame-wise baseline after its first frames; `--resume` goes on from the frames it finished and
+    writes what an uninterrupted baseline writes, then drops its resume data. Resuming where there is nothing to
+    resume, or with other settings, is refused with one line naming the file."""
+    args = lambda out: ["baseline", "framewise", str(spots_gif), "--out", str(out), "--size", "16", "--frames", "8"]
+    settings = ["--iters", "60", "--features", "random"]
+    code = "import sys; from ndae.pipeline.cli import main; sys.exit(main(sys.argv[1:]))"
+    killed = tmp_path / "killed"
+    p = subprocess.Popen(
+        [sys.executable, "-c", code, *args(killed), *settings],
+        env={**os.environ, "NDAE_OFFLINE": "1"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and p.poll() is None and not (killed / "progress" / "frame_0000.npz").exists():
+        time.sleep(0.01)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    left = sorted((killed / "progress").glob("frame_*.npz"))
+    assert 1 <= len(left) < 8 and not (killed / "config.json").exists()
+    shutil.copytree(killed, tmp_path / "other")
+    assert main([*args(killed), *settings, "--resume"]) == 0
+    whole = tmp_path / "whole"
+    assert main([*args(whole), *settings]) == 0
+    for a in sorted((whole / "frames").glob("*.png")):
+        assert (killed / "frames" / a.name).read_bytes() == a.read_bytes(), a.name
+    done, ref = (json.loads((f / "config.json").read_text()) for f in (killed, whole))
+    assert done["final_losses"] == ref["final_losses"] and len(done["final_losses"]) == 8
+    assert not (killed / "progress").exists()
+    assert not [f for f in json.loads((killed / "ndae-output.json").read_text())["written"] if "progress" in f]
+    capsys.readouterr()
+    assert main([*args(tmp_path / "new"), *settings, "--resume"]) == 2
+    assert "progress/settings.json: no interrupted baseline to resume here" in capsys.readouterr().err
+    assert main([*args(tmp_path / "other"), "--iters", "61", "--features", "random", "--resume"]) == 2
+    assert "settings.json: the baseline there was started with other settings" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()  # a refused resume writes nothing
+
+
 def _logged(run: Path) -> int:
     try:
         return len((run / "log.jsonl").read_text().splitlines())
