@@ -177,14 +177,17 @@ def framewise(
     saved = _Progress(out, settings, init, resume)
     done = saved.done() if resume else []
     result, losses, seconds = [d[0] for d in done], [d[1] for d in done], sum(d[2] for d in done)
-    bar = tqdm(total=len(ex.frames), initial=len(done), desc="framewise", unit="frame", disable=not progress)
-    for i in range(len(done), len(ex.frames)):
+    n = len(ex.frames)
+    bar = tqdm(total=n, initial=len(done), desc="framewise", unit="frame", disable=not progress, dynamic_ncols=True)
+    for i in range(len(done), n):
         tic = time.perf_counter()
         x, value = optimise(jnp.asarray(ex.frames[i]), jax.random.PRNGKey(seed + 1))
         result.append(x)
         losses.append(float(value))
-        seconds += time.perf_counter() - tic
-        saved.save(i, x, losses[-1], time.perf_counter() - tic)
+        dt = time.perf_counter() - tic
+        seconds += dt
+        saved.save(i, x, losses[-1], dt)
+        bar.set_postfix(loss=f"{losses[-1]:.4g}")
         bar.update()
     bar.close()
     extra = {} if kind == "rgb" else _write_svbrdf(out, variant, result)
