@@ -136,6 +136,9 @@ class TrainConfig:
     # exemplar (renderer.vignette; 4: a thin lens's natural vignetting); 0: paper, none
     supersample: int = 1  # samples per pixel side of those renders over the bilinear maps (renderer.render_footprint);
     # 1: the pixel centre, the paper's
+    roughness_min: float = 0.0  # the smallest GGX alpha the maps hold (above renderer.ALPHA_MIN): under a flash next
+    # to the lens a near-mirror's lobe is seen at a pixel or two only, so a rendered texture barely constrains it;
+    # 0: the renderer's own clamp, the paper's
 
     @property
     def iters(self) -> int:
@@ -220,6 +223,8 @@ class TrainConfig:
             for name in LOSS_WEIGHTS:
                 if (w := getattr(p, name)) is not None and w < 0:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
+        if not 0 <= self.roughness_min < 1:
+            raise ConfigError(f"field 'roughness_min' must be in [0, 1), got {self.roughness_min!r}")
         if self.order not in (0, 1):
             raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
         if self.order == 0 and self.kinetic:

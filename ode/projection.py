@@ -124,9 +124,9 @@ class RGBVariant(Variant):
     @classmethod
     def check_config(cls, cfg) -> None:
         """As every variant's, and no weight of a local-loss term (``LOSS_WEIGHTS``: the svBRDF local loss's) and no
-        vignetting, flash intensity or supersampling (the flash render's)."""
+        vignetting, flash intensity, supersampling or roughness floor (the flash render's)."""
         super().check_config(cfg)
-        for name in (*LOSS_WEIGHTS, "vignetting"):
+        for name in (*LOSS_WEIGHTS, "vignetting", "roughness_min"):
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
         for name in ("intensity_init", "supersample"):
@@ -181,7 +181,8 @@ class SVBRDFVariant(Variant):
     roughness u, v (one roughness isotropic); the next is a raw height map; the rest are free. Appearance = flash
     render of the maps with a learned light intensity (``model.extra['log_intensity']``, from ``intensity_init``),
     recorded through the capture camera's vignetting cos^``vignetting`` (0: none, the paper's), each pixel the mean
-    of ``supersample``^2 samples over its footprint of the bilinearly interpolated maps (1: its centre, the paper's).
+    of ``supersample``^2 samples over its footprint of the bilinearly interpolated maps (1: its centre, the paper's);
+    roughness at least ``roughness_min`` (0: the renderer's clamp, the paper's).
 
     The ODE runs at ``crop`` size while exemplar frames are ``full`` size. Losses: ``init`` compares renders of the
     latent pixels placed at random (shuffled) positions of the full frame, with those positions' light and view
@@ -209,6 +210,7 @@ class SVBRDFVariant(Variant):
     vignetting: float = eqx.field(static=True, default=0.0)
     intensity_init: float = eqx.field(static=True, default=1.0)
     supersample: int = eqx.field(static=True, default=1)
+    roughness_min: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
     phases: ClassVar[tuple[str, ...]] = ("init", "local")
@@ -249,6 +251,7 @@ class SVBRDFVariant(Variant):
             vignetting=cfg.vignetting,
             intensity_init=cfg.intensity_init,
             supersample=cfg.supersample,
+            roughness_min=cfg.roughness_min,
             noise_std=cfg.noise_std,
         )
 
@@ -292,12 +295,13 @@ class SVBRDFVariant(Variant):
         return renderer.SvbrdfMaps(v[..., 0:3], v[..., 3:6], rough, self._height(z))
 
     def maps(self, z: Float[Array, "... c"]) -> renderer.SvbrdfMaps:
-        """The maps clipped to their valid ranges: what is rendered and exported."""
+        """The maps clipped to their valid ranges (roughness from ``roughness_min``): what is rendered and
+        exported."""
         m = self.raw_maps(z)
         return renderer.SvbrdfMaps(
             jnp.clip(m.diffuse, 0.0, 1.0),
             jnp.clip(m.specular, 0.0, 1.0),
-            jnp.clip(m.roughness, renderer.ALPHA_MIN, 1.0),
+            jnp.clip(m.roughness, max(renderer.ALPHA_MIN, self.roughness_min), 1.0),
             m.height,
         )
 

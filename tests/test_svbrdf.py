@@ -140,6 +140,29 @@ def test_tint_weight_pulls_the_specular_albedo_to_grey_in_the_local_loss_only():
         assert float(tinted.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
 
 
+def test_roughness_min_is_the_floor_of_the_maps_roughness_everywhere_they_are_used():
+    """Rendered, exported and relit maps hold no alpha below the floor; above it they are unchanged."""
+    v = _variant(full=16, crop=16, crops=1)
+    floored = dataclasses.replace(v, roughness_min=0.2)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    mirror, rough = (
+        _latent(16, (0.5, 0.3, 0.2), (0.6, 0.6, 0.6), 0.0, 0.05),
+        _latent(16, (0.5, 0.3, 0.2), (0.6,) * 3, 0.3, 0.5),
+    )
+    np.testing.assert_allclose(floored.maps(mirror).roughness[0, 0], [0.2, 0.2])
+    np.testing.assert_allclose(v.maps(mirror).roughness[0, 0], [renderer.ALPHA_MIN, 0.05], rtol=1e-6)
+    np.testing.assert_array_equal(floored.maps(rough).roughness, v.maps(rough).roughness)
+    np.testing.assert_array_equal(floored.appearance(model, rough), v.appearance(model, rough))
+    # a near-mirror's lobe is a glint at the frame's centre only; at the floor it spreads over the frame
+    lit, spread = v.appearance(model, mirror), floored.appearance(model, mirror)
+    assert float(jnp.abs(spread - lit)[:4].max()) > 0.01
+    with pytest.raises(ValueError, match="field 'roughness_min' applies to --kind svbrdf only"):
+        dataclasses.replace(preset("rgb", "quick"), roughness_min=0.1).check()
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="field 'roughness_min' must be in"):
+            dataclasses.replace(preset("svbrdf", "quick"), roughness_min=bad).check()
+
+
 def test_vignetting_is_in_every_render_compared_with_the_exemplar():
     """The appearance and both losses see the maps through the camera's vignetting; a target recorded that way is
     matched exactly by the same maps with it and not without it."""
