@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up, then lint (ruff check + format check) and run the whole test suite (about 32 min on 2 CPU cores).
+# Set up, then lint (ruff check + format check) and run the whole test suite (about 27 min on 2 CPU cores).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
