@@ -153,12 +153,15 @@ class OutputFolder:
         rel = PurePosixPath(rel).as_posix()
         if rel in self.written:
             self.written.discard(rel)
-            p = self.root / rel
-            p.unlink(missing_ok=True)
-            parent = p.parent
-            while parent != self.root and parent.is_dir() and not any(parent.iterdir()):
-                parent.rmdir()
-                parent = parent.parent
+            self._remove(self.root / rel)
+
+    def _remove(self, p: Path) -> None:
+        """Unlink ``p`` (one of ours) and the folders under the root it leaves empty."""
+        p.unlink(missing_ok=True)
+        parent = p.parent
+        while parent != self.root and parent.is_dir() and not any(parent.iterdir()):
+            parent.rmdir()
+            parent = parent.parent
 
     def within(self, sub: str) -> Subfolder:
         """The same output seen from its folder ``sub``: a writer of one command's layout can fill a part of
@@ -174,11 +177,7 @@ class OutputFolder:
         if ok:
             for p in self.stale():
                 if p.is_file() or p.is_symlink():
-                    p.unlink()
-                    parent = p.parent
-                    while parent != self.root and parent.is_dir() and not any(parent.iterdir()):
-                        parent.rmdir()
-                        parent = parent.parent
+                    self._remove(p)
             listed = self.written
         else:  # a failed run keeps the earlier files and lists both, so the next run can still replace them
             listed = self.written | {r for r in self.previous if (self.root / r).exists()}

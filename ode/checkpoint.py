@@ -13,6 +13,7 @@ import math
 import os
 import struct
 import warnings
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -42,11 +43,13 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             tmp.unlink()
 
 
-def remove_stale_temporaries(run: Path) -> None:
-    """Remove the temporary files a crashed writer left in a run folder (``*.tmp``: ours only, never other files).
-    Call it while holding the run's lock, so no live writer's file is removed."""
+def remove_stale_temporaries(run: Path, stems: Iterable[str] = ("checkpoint", "config", "log")) -> None:
+    """Remove the temporary files a crashed writer left in a run folder (``*.tmp`` of :func:`atomic_write_bytes`
+    for the files named ``STEM.*``, each stem one of ``stems``: ours only, never other files). Call it while
+    holding the run's lock, so no live writer's file is removed."""
+    stems = set(stems)
     for p in Path(run).glob("*.tmp"):
-        if p.is_file() and p.name.split(".")[0] in ("checkpoint", "config", "log"):
+        if p.is_file() and p.name.split(".")[0] in stems:
             p.unlink()
 
 

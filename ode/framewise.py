@@ -27,7 +27,7 @@ import numpy as np
 import optax
 
 from . import __version__
-from .checkpoint import CONFIG, RunError, atomic_write_bytes, loads_strict, write_json
+from .checkpoint import CONFIG, RunError, atomic_write_bytes, loads_strict, remove_stale_temporaries, write_json
 from .exemplar import MAX_FRAMES, load_exemplar
 from .features import WeightsSource, load_features
 from .host import host_info
@@ -86,13 +86,16 @@ class _Progress:
                 raise RunError(f"{path}: not valid JSON; start again in a new --out") from None
             if found != self.settings:
                 raise RunError(f"{path}: the baseline there was started with other settings; use them, or a new --out")
-            for tmp in path.parent.glob("*.tmp"):  # what a kill in the middle of a write leaves (ours only)
-                if tmp.name.startswith(("frame_", "settings.json.")):
-                    tmp.unlink()
+            # what a kill in the middle of a write leaves
+            remove_stale_temporaries(path.parent, ["settings", *(self._stem(i) for i in range(settings["frames"]))])
         write_json(out.path(f"{PROGRESS}/settings.json"), self.settings)
 
+    @staticmethod
+    def _stem(i: int) -> str:
+        return f"frame_{i:04d}"
+
     def _name(self, i: int) -> str:
-        return f"{PROGRESS}/frame_{i:04d}.npz"
+        return f"{PROGRESS}/{self._stem(i)}.npz"
 
     def done(self) -> list[tuple]:
         """(parameters, loss, seconds) of the frames finished in order from frame 0."""
@@ -190,15 +193,17 @@ def framewise(
         bar.set_postfix(loss=f"{losses[-1]:.4g}")
         bar.update()
     bar.close()
-    extra = {} if kind == "rgb" else _write_svbrdf(out, variant, result)
-    images = [np.asarray(x) if kind == "rgb" else np.asarray(variant.render(_model(x), x[0])) for x in result]
-    write_png_sequence(np.clip(np.stack(images), 0.0, 1.0), out.sequence("frames", len(images)))
+    if kind == "rgb":
+        extra = {}
+        write_png_sequence(np.clip(np.stack(result), 0.0, 1.0), out.sequence("frames", n))
+    else:
+        extra = _write_svbrdf(out, variant, result)
     info = {
         "kind": "framewise",
         "model": kind,
         "exemplar": str(Path(exemplar_path).resolve()),
         "size": size,
-        "frames": len(images),
+        "frames": n,
         "iters_per_frame": iters,
         "lr": lr,
         "distance": distance,
@@ -222,17 +227,18 @@ def _model(params) -> Model:
 
 
 def _write_svbrdf(out, variant: SVBRDFVariant, result: list) -> dict:
-    """Each frame's maps (``maps.npz``: diffuse, specular, roughness, height, float16) and its renders under the
-    novel flashes (``relit/<light>/``); the learnt flash intensities for the config."""
+    """Each frame's maps (``maps.npz``: diffuse, specular, roughness, height, float16), its renders under the
+    capture flash (``frames/``) and the novel flashes (``relit/<light>/``); the learnt flash intensities for the
+    config."""
     from ndae.export.media import write_png_sequence
     from ndae.renderer.geometry import LIGHTS, NOVEL_LIGHTS
 
     maps = [variant.maps(x[0]) for x in result]
     arrays = {f: np.stack([np.asarray(getattr(m, f)) for m in maps]).astype(np.float16) for f in maps[0]._fields}
     np.savez_compressed(out.path(MAPS), **arrays)
-    for light in NOVEL_LIGHTS:
+    for light, folder in [("centre", "frames"), *((light, f"relit/{light}") for light in NOVEL_LIGHTS)]:
         renders = [np.asarray(variant.render(_model(x), x[0], LIGHTS[light])) for x in result]
-        write_png_sequence(np.clip(np.stack(renders), 0.0, 1.0), out.sequence(f"relit/{light}", len(renders)))
+        write_png_sequence(np.clip(np.stack(renders), 0.0, 1.0), out.sequence(folder, len(renders)))
     return {"brdf": variant.brdf, "light_intensities": [float(jnp.exp(x[1])) for x in result]}
 
 

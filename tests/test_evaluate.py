@@ -225,6 +225,31 @@ def test_svbrdf_framewise_baseline_fits_each_frames_maps_relights_them_and_is_ev
     assert set(row["novel_per_light"]) == set(NOVEL_LIGHTS) and row["gram_novel"] > 0 and np.isfinite(row["swd_novel"])
 
 
+def test_framewise_progress_keeps_an_svbrdf_frames_state_and_intensity_and_clears_stale_temporaries(tmp_path):
+    """The resume data of a baseline whose parameters are (state, log-intensity): what one writer saves, a resuming
+    one reads back exactly, dropping what a kill mid-write left of its own files and nothing else."""
+    import jax.numpy as jnp
+
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.framewise import _Progress
+
+    settings = {"kind": "svbrdf", "frames": 3}
+    init = (jnp.zeros((4, 4, 10)), jnp.float32(0.0))
+    frames = [(jax.random.normal(jax.random.PRNGKey(i), (4, 4, 10)), jnp.float32(0.1 * i)) for i in range(2)]
+    with OutputFolder.open(tmp_path / "fw", "baseline") as out:
+        saving = _Progress(out, settings, init, resume=False)
+        for i, x in enumerate(frames):
+            saving.save(i, x, 0.5 + i, 1.0 + i)
+    (tmp_path / "fw" / "progress" / "frame_0002.npz.4242.tmp").write_bytes(b"half")
+    (tmp_path / "fw" / "progress" / "notes.txt.4242.tmp").write_text("not ours")
+    with OutputFolder.open(tmp_path / "fw", "baseline") as out:
+        done = _Progress(out, settings, init, resume=True).done()
+    assert [(d[1], d[2]) for d in done] == [(0.5, 1.0), (1.5, 2.0)]
+    for (state, li), (want_state, want_li) in zip((d[0] for d in done), frames):
+        assert np.array_equal(state, want_state) and float(li) == float(want_li)
+    assert sorted(p.name for p in (tmp_path / "fw" / "progress").glob("*.tmp")) == ["notes.txt.4242.tmp"]
+
+
 def test_evaluate_svbrdf_with_relit_ground_truth(svbrdf_run, tmp_path):
     gt = tmp_path / "gt"
     assert main(["synth", "patina", "--out", str(gt), "--size", "16", "--frames", "5"]) == 0
