@@ -29,7 +29,7 @@ import numpy as np
 from ndae.metrics import non_straightness, realism  # noqa: E402
 from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
 from ndae.metrics.figures import figures  # noqa: E402
-from ndae.ode.config import TrainConfig, preset  # noqa: E402
+from ndae.ode.config import TrainConfig, preset, with_brdf  # noqa: E402
 from ndae.ode.exemplar import load_exemplar  # noqa: E402
 from ndae.ode.features import WeightsSource, load_features  # noqa: E402
 from ndae.ode.sample import frame_times, load_run, sample_images  # noqa: E402
@@ -65,8 +65,12 @@ def _override(text: str) -> tuple[str, object]:
 
 
 def with_overrides(kind: str, preset_name: str, overrides: dict, seed: int = 0) -> TrainConfig:
-    """The preset with ``overrides`` (plain JSON values, so ``phases`` can be a list of phase objects), checked."""
-    cfg = TrainConfig.from_dict({**preset(kind, preset_name).to_dict(), "seed": seed, **overrides})
+    """The preset with ``overrides`` (plain JSON values, so ``phases`` can be a list of phase objects), checked; a
+    ``brdf`` override also sets the latent's channel count (``with_brdf``)."""
+    base = preset(kind, preset_name)
+    if "brdf" in overrides:
+        base = with_brdf(base, overrides["brdf"])
+    cfg = TrainConfig.from_dict({**base.to_dict(), "seed": seed, **overrides})
     cfg.check()
     return cfg
 

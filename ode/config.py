@@ -61,7 +61,14 @@ def _typed(tp: Any, v: Any, name: str) -> Any:
 
 
 # the svBRDF local loss's term weights: config fields that a phase may also set for itself
-LOSS_WEIGHTS = ("colour_weight", "palette_weight", "relief_weight", "highlight_weight", "tint_weight")
+LOSS_WEIGHTS = (
+    "colour_weight",
+    "palette_weight",
+    "relief_weight",
+    "highlight_weight",
+    "tint_weight",
+    "specular_weight",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,13 +84,15 @@ class PhaseConfig:
     # grow from phase to phase (coarse to fine)
     crop: int = 0
     crops: int = 0
-    # svBRDF local loss: this phase's mean-colour, palette, relief, highlight and tint weights (None: the config's),
+    # svBRDF local loss: this phase's mean-colour, palette, relief, highlight, tint and specular weights (None: the
+    # config's),
     # so a term can weigh in one phase only (e.g. on whole frames and not on crops)
     colour_weight: float | None = None
     palette_weight: float | None = None
     relief_weight: float | None = None
     highlight_weight: float | None = None
     tint_weight: float | None = None
+    specular_weight: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,6 +138,8 @@ class TrainConfig:
     # (losses.highlight: glints the photograph does not have); 0: paper
     tint_weight: float = 0.0  # local phase: weight of the specular albedo's mean squared distance from grey (a
     # dielectric's reflectance is grey, so a colour must be the diffuse's; metals need 0); 0: paper
+    specular_weight: float = 0.0  # local phase: weight of the specular albedo's mean (a sparsity prior: a flash next
+    # to the lens sees a near-mirror's lobe on a pixel or two, so specular it does not see costs nothing without it)
     # the flash intensity training starts from (learnt from there); 1: the paper's renderer unit. At 1 an albedo of
     # 1 renders (1/pi)^(1/2.2) = 0.59 at the frame's centre, so brighter pixels must come from the specular lobe
     intensity_init: float = 1.0

@@ -190,8 +190,8 @@ class SVBRDFVariant(Variant):
     rendered as a crop at a random true position with the same crop of the frame (plus ``colour_weight`` times the
     squared distance of their mean colours, ``palette_weight`` times the SWD of their colours,
     ``highlight_weight`` times the render's brightness above the crop's brightest pixel, ``relief_weight`` times
-    the height's mean squared slope: the tilt of the normals, which makes glints, and ``tint_weight`` times the
-    specular albedo's mean squared distance from grey).
+    the height's mean squared slope: the tilt of the normals, which makes glints, ``tint_weight`` times the
+    specular albedo's mean squared distance from grey and ``specular_weight`` times its mean).
     Both average ``crops`` draws."""
 
     features: FeatureNet | None
@@ -207,6 +207,7 @@ class SVBRDFVariant(Variant):
     relief_weight: float = eqx.field(static=True, default=0.0)
     highlight_weight: float = eqx.field(static=True, default=0.0)
     tint_weight: float = eqx.field(static=True, default=0.0)
+    specular_weight: float = eqx.field(static=True, default=0.0)
     vignetting: float = eqx.field(static=True, default=0.0)
     intensity_init: float = eqx.field(static=True, default=1.0)
     supersample: int = eqx.field(static=True, default=1)
@@ -248,6 +249,7 @@ class SVBRDFVariant(Variant):
             relief_weight=cfg.relief_weight,
             highlight_weight=cfg.highlight_weight,
             tint_weight=cfg.tint_weight,
+            specular_weight=cfg.specular_weight,
             vignetting=cfg.vignetting,
             intensity_init=cfg.intensity_init,
             supersample=cfg.supersample,
@@ -363,9 +365,11 @@ class SVBRDFVariant(Variant):
         dx, dy = renderer.height_slopes(self._height(z))
         relief = self.relief_weight * jnp.mean(jnp.square(dx) + jnp.square(dy))
         loss = jnp.mean(jax.lax.map(one, jax.random.split(key, self.crops))) + relief
+        spec = maps.specular
         if self.tint_weight:
-            spec = maps.specular
             loss = loss + self.tint_weight * jnp.mean(jnp.square(spec - spec.mean(axis=-1, keepdims=True)))
+        if self.specular_weight:
+            loss = loss + self.specular_weight * jnp.mean(spec)
         return loss
 
     def loss(

@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from ndae import renderer
-from ndae.ode.config import PhaseConfig, preset, with_brdf
+from ndae.ode.config import LOSS_WEIGHTS, PhaseConfig, preset, with_brdf
 from ndae.ode.features import load_features
 from ndae.ode.projection import SVBRDFVariant, make_variant, map_channels
 from ndae.ode.unet import UNetConfig
@@ -140,6 +140,18 @@ def test_tint_weight_pulls_the_specular_albedo_to_grey_in_the_local_loss_only():
         assert float(tinted.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
 
 
+def test_specular_weight_adds_the_specular_albedos_mean_to_the_local_loss_only():
+    v, key = _variant(full=16, crop=8, crops=2), jax.random.PRNGKey(3)
+    sparse = dataclasses.replace(v, specular_weight=0.5)
+    model = v.init_model(UNetConfig(channels=18, widths=(8, 16), attention=False), jax.random.PRNGKey(0))
+    target = jax.random.uniform(jax.random.PRNGKey(4), (16, 16, 3))
+    for specular, term in (((0.0, 0.0, 0.0), 0.0), ((0.1, 0.2, 0.6), 0.5 * 0.3)):
+        z = _latent(8, (0.5, 0.3, 0.2), specular, 0.15, 0.45)
+        gap = float(sparse.loss("local", model, z, target, key)) - float(v.loss("local", model, z, target, key))
+        assert gap == pytest.approx(term, abs=1e-6)
+        assert float(sparse.loss("init", model, z, target, key)) == float(v.loss("init", model, z, target, key))
+
+
 def test_roughness_min_is_the_floor_of_the_maps_roughness_everywhere_they_are_used():
     """Rendered, exported and relit maps hold no alpha below the floor; above it they are unchanged."""
     v = _variant(full=16, crop=16, crops=1)
@@ -239,12 +251,11 @@ def test_config_checks_and_isotropic_preset():
         dataclasses.replace(cfg, crop=300).check()
     with pytest.raises(ValueError, match="svbrdf only"):
         with_brdf(preset("rgb", "quick"), "isotropic")
-    with pytest.raises(ValueError, match="field 'colour_weight' applies to --kind svbrdf only"):
-        dataclasses.replace(preset("rgb", "quick"), colour_weight=1.0).check()
-    for name in ("relief_weight", "palette_weight", "highlight_weight", "tint_weight"):
+    assert "colour_weight" in LOSS_WEIGHTS and "specular_weight" in LOSS_WEIGHTS
+    for name in LOSS_WEIGHTS:
         with pytest.raises(ValueError, match=f"field '{name}' applies to --kind svbrdf only"):
             dataclasses.replace(preset("rgb", "quick"), **{name: 1.0}).check()
-    every = {n: 1.0 for n in ("colour_weight", "palette_weight", "relief_weight", "highlight_weight", "tint_weight")}
+    every = {n: 1.0 for n in LOSS_WEIGHTS}
     dataclasses.replace(cfg, **every).check()  # svBRDF takes all
 
 
