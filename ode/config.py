@@ -85,8 +85,7 @@ class PhaseConfig:
     crop: int = 0
     crops: int = 0
     # svBRDF local loss: this phase's mean-colour, palette, relief, highlight, tint and specular weights (None: the
-    # config's),
-    # so a term can weigh in one phase only (e.g. on whole frames and not on crops)
+    # config's), so a term can weigh in one phase only (e.g. on whole frames and not on crops)
     colour_weight: float | None = None
     palette_weight: float | None = None
     relief_weight: float | None = None

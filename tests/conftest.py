@@ -16,7 +16,7 @@ from pathlib import Path
 # xla_backend_optimization_level in XLA_FLAGS yourself to test another level.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
-# Under pytest-xdist (scripts/test.sh runs one worker per core) each worker's XLA on one thread, so that the workers
+# Under pytest-xdist (scripts/test.sh runs one worker per CPU) each worker's XLA on one thread, so that the workers
 # share the cores instead of oversubscribing them.
 if os.environ.get("PYTEST_XDIST_WORKER") and "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] += " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
