@@ -69,12 +69,13 @@ def main() -> None:
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
     out, weights = Path(a.out), WeightsSource.from_environ(os.environ)
-    shutil.rmtree(out, ignore_errors=True)
-    with OutputFolder.open(out / "truth", "synth") as folder:
+    truth_dir, run, base = out / "truth", out / "run", out / "framewise"
+    for own in (truth_dir, run, base):  # each starts afresh in its own folder; nothing else under --out is touched
+        shutil.rmtree(own, ignore_errors=True)
+    with OutputFolder.open(truth_dir, "synth") as folder:
         info = write_dataset(a.material, folder, size=a.size, frames=a.frames, progress=False)
-    truth_dir = out / "truth"
     truth = [read_frame(truth_dir / "maps" / f"frame_{i:04d}.exr") for i in range(a.frames)]
-    true_means = map_means(*([m.diffuse for m in truth], [m.specular for m in truth], [m.roughness for m in truth]))
+    true_means = map_means([m.diffuse for m in truth], [m.specular for m in truth], [m.roughness for m in truth])
 
     overrides = dict(a.set)
     cfg = with_overrides("svbrdf", "quick", overrides, a.seed)
@@ -82,19 +83,22 @@ def main() -> None:
         cfg = SVBRDFVariant.with_size(cfg, a.size)
     if a.iters:
         cfg = cfg.with_iters(a.iters)
-    run = out / "run"
     tic = time.perf_counter()
     train(truth_dir / "exemplar", run, cfg, progress=False, weights=weights)
     train_s = time.perf_counter() - tic
     loaded = load_run(run)
     unit = np.linspace(0.0, 1.0, a.frames)
     maps, _ = sample_maps(loaded, a.size, cfg.t_start + unit * (cfg.t_end - cfg.t_start))
-    rows_maps = {str(run): {"train_s": round(train_s, 1), **map_errors(map_means(*maps[:3]), true_means)}}
-    rows_maps[str(run)]["intensity"] = float(np.exp(loaded.model.extra["log_intensity"]))
+    rows_maps = {
+        str(run): {
+            "train_s": round(train_s, 1),
+            "intensity": float(np.exp(loaded.model.extra["log_intensity"])),
+            **map_errors(map_means(maps.diffuse, maps.specular, maps.roughness), true_means),
+        }
+    }
 
     runs = [run]
     if not a.no_baseline:
-        base = out / "framewise"
         tic = time.perf_counter()
         with OutputFolder.open(base, "baseline") as folder:
             fw = framewise(
