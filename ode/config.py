@@ -383,10 +383,9 @@ _SVBRDF_PAPER = TrainConfig(
 # shapes and the frame's contrast (watercolor_painting on crops only: its colour path missed, whatever the weights);
 # a whole-frame iteration costs 3.5x a crop one. That phase starts again at 5e-4: at the floor the crops phase ends
 # at, honeycomb_melting's melt still lagged. The colour term keeps the mean colour on the exemplar's path. The
-# learning rate halves on plateaus down to 2.5e-4 (the RGB quick preset's floor): the inference loss is noisy at
-# these crop sizes, so one low value stalls the plateau record and the rate fell to 1e-4 by iteration 1,350-2,050
-# of the 2,400 on crops while the loss at late times was still falling. About 9-12 minutes on 2 cores (README,
-# "Quality figures").
+# learning-rate floor stays at 1e-4: 2.5e-4 (the RGB quick preset's) lowered Gram on five of the six dataset runs but
+# gave the bundled copper exemplar, the demo's, a pixel grid and time order 0.74 (README, "Quality figures"). About
+# 13-15 minutes on 2 cores.
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
@@ -401,7 +400,7 @@ _SVBRDF_QUICK = dataclasses.replace(
     ),
     colour_weight=1.0,
     lr=2e-3,
-    lr_min=2.5e-4,
+    lr_min=1e-4,
     eval_every=50,
     checkpoint_every=100,
     plateau_patience=200,
@@ -411,8 +410,8 @@ _SVBRDF_QUICK = dataclasses.replace(
 
 # long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
 # first frame and a third network level, so the receptive field keeps its size relative to the texture; coarse to
-# fine as the quick preset, its last 600 local iterations on the whole 128^2 frame (3.4x a crop iteration's cost),
-# with patience 300 and the floor of 1e-4 it was measured with. About an hour on 2 cores (README, "Quality figures").
+# fine as the quick preset, its last 600 local iterations on the whole 128^2 frame (3.4x a crop iteration's cost).
+# About an hour on 2 cores (README, "Quality figures").
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="long",
@@ -424,7 +423,6 @@ _SVBRDF_LONG = dataclasses.replace(
         PhaseConfig("local", 3800, 6, fresh_optimizer=True, lr=5e-4),
         PhaseConfig("local", 600, 6, crop=128, crops=1, lr=5e-4),
     ),
-    lr_min=1e-4,
     plateau_patience=300,
     checkpoint_every=50,
     warmup="seeded",
@@ -433,15 +431,13 @@ _SVBRDF_LONG = dataclasses.replace(
 # direct: the zeroth-order model on the quick recipe as it was before coarse to fine (crops only, no colour term),
 # with more local iterations. Its init phase is as short as the quick preset's for the same reason: after the
 # earlier quick preset's 400 init iterations scaled to 1,200, honeycomb_melting was one constant frame at every time;
-# 120 give the average look without that; its learning-rate floor is the 1e-4 it was measured with (README, "The
-# direct preset").
+# 120 give the average look without that (README, "The direct preset").
 _SVBRDF_DIRECT = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="direct",
     order=0,
     phases=(PhaseConfig("init", 120, 1, lr=2e-3), PhaseConfig("local", 5280, 6, fresh_optimizer=True, lr=5e-4)),
     colour_weight=0.0,
-    lr_min=1e-4,
     checkpoint_every=200,
 )
 
