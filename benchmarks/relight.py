@@ -123,11 +123,15 @@ def main() -> None:
         runs.append(base)
 
     result = evaluate_runs(runs, truth_dir / "exemplar", relit_gt=truth_dir / "relit", features="random")
-    rows = []
-    for r in result["rows"]:
-        if r.get("run") in rows_maps:
-            rows.append({**{k: v for k, v in r.items() if k != "novel_per_light"}, **rows_maps[r["run"]]})
-            rows[-1]["novel_gram_per_light"] = {light: v["gram"] for light, v in r["novel_per_light"].items()}
+    rows = [
+        {
+            **{k: v for k, v in r.items() if k != "novel_per_light"},
+            **rows_maps[r["run"]],
+            "novel_gram_per_light": {light: v["gram"] for light, v in r["novel_per_light"].items()},
+        }
+        for r in result["rows"]
+        if r.get("run") in rows_maps
+    ]
     report = {"material": a.material, "size": a.size, "frames": a.frames, "truth": info, "set": overrides, "rows": rows}
     if a.json:
         print(json.dumps(report, indent=2))
