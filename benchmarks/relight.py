@@ -55,6 +55,15 @@ def map_errors(means: np.ndarray, truth: np.ndarray) -> dict:
     return out
 
 
+def fresh_folders(out: Path) -> tuple[Path, Path, Path]:
+    """The benchmark's own folders under ``out`` (the truth, the run, the baseline), each emptied so that a run starts
+    afresh; nothing else under ``out`` is touched."""
+    own = (out / "truth", out / "run", out / "framewise")
+    for folder in own:
+        shutil.rmtree(folder, ignore_errors=True)
+    return own
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--material", choices=sorted(MATERIALS), default="patina")
@@ -68,10 +77,8 @@ def main() -> None:
     p.add_argument("--out", default="/tmp/ndae_relight")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
-    out, weights = Path(a.out), WeightsSource.from_environ(os.environ)
-    truth_dir, run, base = out / "truth", out / "run", out / "framewise"
-    for own in (truth_dir, run, base):  # each starts afresh in its own folder; nothing else under --out is touched
-        shutil.rmtree(own, ignore_errors=True)
+    weights = WeightsSource.from_environ(os.environ)
+    truth_dir, run, base = fresh_folders(Path(a.out))
     with OutputFolder.open(truth_dir, "synth") as folder:
         info = write_dataset(a.material, folder, size=a.size, frames=a.frames, progress=False)
     truth = [read_frame(truth_dir / "maps" / f"frame_{i:04d}.exr") for i in range(a.frames)]
