@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from quality import _override, with_overrides  # noqa: E402
 
 from ndae.export.exr import read_frame  # noqa: E402
-from ndae.export.outdir import OutputFolder  # noqa: E402
+from ndae.export.outdir import OutputError, OutputFolder, written_by_ndae  # noqa: E402
 from ndae.ode.features import WeightsSource  # noqa: E402
 from ndae.ode.framewise import framewise  # noqa: E402
 from ndae.ode.projection import SVBRDFVariant  # noqa: E402
@@ -56,9 +56,16 @@ def map_errors(means: np.ndarray, truth: np.ndarray) -> dict:
 
 
 def fresh_folders(out: Path) -> tuple[Path, Path, Path]:
-    """The benchmark's own folders under ``out`` (the truth, the run, the baseline), each emptied so that a run starts
-    afresh; nothing else under ``out`` is touched."""
+    """The benchmark's own folders under ``out`` (the truth, the run, the baseline), each removed so that a run starts
+    afresh; nothing else under ``out`` is touched, and a path of those names that ndae did not write (an output
+    marker or a run's config: ``written_by_ndae``) stops it before anything is removed."""
     own = (out / "truth", out / "run", out / "framewise")
+    for folder in own:
+        empty = folder.is_dir() and not any(folder.iterdir())
+        if folder.exists() and not empty and not written_by_ndae(folder):
+            raise OutputError(
+                f"--out {out}: '{folder.name}' was not written by ndae; not removed (choose another --out)"
+            )
     for folder in own:
         shutil.rmtree(folder, ignore_errors=True)
     return own
@@ -78,7 +85,10 @@ def main() -> None:
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
     weights = WeightsSource.from_environ(os.environ)
-    truth_dir, run, base = fresh_folders(Path(a.out))
+    try:
+        truth_dir, run, base = fresh_folders(Path(a.out))
+    except OutputError as e:
+        p.exit(2, f"relight.py: {e}\n")
     with OutputFolder.open(truth_dir, "synth") as folder:
         info = write_dataset(a.material, folder, size=a.size, frames=a.frames, progress=False)
     truth = [read_frame(truth_dir / "maps" / f"frame_{i:04d}.exr") for i in range(a.frames)]

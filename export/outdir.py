@@ -50,7 +50,7 @@ def read_marker(path: Path) -> frozenset[str] | None:
     return frozenset(r for r in map(_safe_relative, m["written"]) if r is not None)
 
 
-def _ndae_folder(p: Path) -> bool:
+def written_by_ndae(p: Path) -> bool:
     """A sub-folder ndae wrote: an output with its own marker, or a run folder (its config names an ndae version)."""
     if not p.is_dir():
         return False
@@ -111,7 +111,7 @@ class OutputFolder:
         previous = read_marker(root / marker) if root.is_dir() else None
         if root.is_dir() and previous is None and not overwrite:
             if names is None:
-                others = sorted(p.name for p in root.iterdir() if not _ndae_folder(p))
+                others = sorted(p.name for p in root.iterdir() if not written_by_ndae(p))
             else:
                 others = [n for n in names if (root / n).exists()]
             if others:
