@@ -90,7 +90,13 @@ def test_direct_preset_is_the_zeroth_order_model_and_resumes_as_one(spots_gif, t
 
     rgb, svbrdf = configured("rgb", "direct"), configured("svbrdf", "direct")
     assert rgb.order == svbrdf.order == 0 and rgb.iters == svbrdf.iters == 5400
-    assert [(p.loss, p.iters) for p in svbrdf.phases] == [("init", 120), ("local", 5280)]  # a short init phase
+    # a short init phase, then crops without the mean-colour term and whole frames with it
+    assert [(p.loss, p.iters, p.crop, p.colour_weight) for p in svbrdf.phases] == [
+        ("init", 120, 0, None),
+        ("local", 4680, 0, None),
+        ("local", 600, 64, 1.0),
+    ]
+    assert svbrdf.colour_weight == 0 and svbrdf.crop == 32
     assert configured("rgb", "direct", order=1).order == 1 and configured("rgb", "quick").order == 1
     run = tmp_path / "run"
     args = ["train", spots_gif, "--out", run, "--preset", "direct", "--size", "16", "--iters", "6"]
