@@ -429,11 +429,12 @@ _SVBRDF_LONG = dataclasses.replace(
 )
 
 # direct: the zeroth-order model on the quick recipe, coarse to fine with more iterations: 4,680 local iterations on
-# 32^2 crops without the mean-colour term, then 600 on the whole frame with it (colour_weight 1 in that phase only). The colour term on the crops cost honeycomb_melting its structure (0.96 -> 0.68); on whole frames
-# only it brings the mean colour onto the exemplar's path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 ->
-# 0.18 on honeycomb_melting) and keeps the crops' texture. Its init phase is as short as the quick preset's for the
-# same reason: after the earlier quick preset's 400 init iterations scaled to 1,200, honeycomb_melting was one
-# constant frame at every time; 120 give the average look without that (README, "The direct preset").
+# 32^2 crops without the mean-colour term, then 600 on the whole frame with it (colour_weight 1 in that phase only). The
+# colour term on the crops cost honeycomb_melting its structure (0.96 -> 0.68); on whole frames only it brings the mean
+# colour onto the exemplar's path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 -> 0.18 on honeycomb_melting)
+# and keeps the crops' texture. Its init phase is as short as the quick preset's for the same reason: after the earlier
+# quick preset's 400 init iterations scaled to 1,200, honeycomb_melting was one constant frame at every time; 120 give
+# the average look without that (README, "The direct preset").
 _SVBRDF_DIRECT = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="direct",
