@@ -56,7 +56,9 @@ def fit(
     shown = variant.shown_channels(cfg)
     model = variant.init_model(cfg.unet, jax.random.PRNGKey(seed))
     model = eqx.tree_at(lambda m: m.extra, model, teacher.model.extra)
-    params, static = eqx.partition(model, eqx.is_inexact_array)
+    trained = jax.tree_util.tree_map(eqx.is_inexact_array, model)
+    trained = eqx.tree_at(lambda m: m.extra, trained, jax.tree_util.tree_map(lambda _: False, model.extra))
+    params, static = eqx.partition(model, trained)  # the field only: the extra scalars stay the teacher's
     opt = optax.adam(lr)
 
     def loss(params, noise, ts):
@@ -70,7 +72,6 @@ def fit(
         noise = variant.noise(nkey, size, cfg.unet.channels)
         ts = stratified_times(tkey, cfg.t_start, cfg.t_end, n_times)
         (value, (steps, ok)), grads = jax.value_and_grad(loss, has_aux=True)(params, noise, ts)
-        grads = eqx.tree_at(lambda m: m.extra, grads, jax.tree_util.tree_map(jnp.zeros_like, grads.extra))
         updates, opt_state = opt.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, value, steps, ok
 
@@ -105,7 +106,7 @@ def main() -> None:
     fit_s = time.perf_counter() - tic
     if a.save:
         eqx.tree_serialise_leaves(a.save, model)
-    student = dataclasses.replace(teacher, config=dataclasses.replace(teacher.config, **_ode_fields(cfg)), model=model)
+    student = dataclasses.replace(teacher, config=cfg, model=model)  # sampled as it was fitted
     features = load_features("auto", seed=0, quiet=True, weights=WeightsSource.from_environ(os.environ))
     t = teacher.config
     n = len(teacher.meta["exemplar_times"])
@@ -122,12 +123,6 @@ def main() -> None:
     print(f"{Path(teacher.meta['exemplar']).stem}: fitted in {fit_s:.0f} s, final loss {log[-1]['loss']:.4g}")
     for r in rows:
         print(f"{r['method']:<28} " + " ".join(f"{k}={r[k]:.3g}" for k in keys) + f" steps={r['solver_steps']}")
-
-
-def _ode_fields(cfg: TrainConfig) -> dict:
-    """The fields that make a run config the fitted ODE's: its order, warm-up, solver and network."""
-    names = ("order", "warmup", "rtol", "atol", "max_steps", "unet", "noise_std")
-    return {n: getattr(cfg, n) for n in names}
 
 
 if __name__ == "__main__":
