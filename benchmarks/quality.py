@@ -97,7 +97,7 @@ def train_and_score(
     run = out / f"{Path(exemplar).stem}_{kind}_{preset_name}{tag}_s{cfg.seed}"
     shutil.rmtree(run, ignore_errors=True)
     tic = time.perf_counter()
-    train(exemplar, run, cfg, progress=False, weights=WeightsSource.from_environ(os.environ))
+    done = train(exemplar, run, cfg, progress=False, weights=WeightsSource.from_environ(os.environ))
     train_s = time.perf_counter() - tic
     log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     loaded = load_run(run)
@@ -111,6 +111,7 @@ def train_and_score(
         "seed": cfg.seed,
         "iters": len(log),
         "train_s": round(train_s, 1),
+        "teacher_s": done["teacher"]["seconds"] if "teacher" in done else None,  # part of train_s
         "sample_s": round(time.perf_counter() - tic, 1),
         "solver_steps": steps,
         "steps_per_iter_last": float(np.median([r["steps"] for r in log[-50:]])),

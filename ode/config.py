@@ -75,7 +75,7 @@ LOSS_WEIGHTS = (
 class PhaseConfig:
     """One training phase: its loss, iteration count and refresh rate R (paper Alg. 1)."""
 
-    loss: str  # "global" (RGB), "init" or "local" (svBRDF)
+    loss: str  # "global" (RGB), "init" or "local" (svBRDF), "distil" (either: regression onto the teacher's states)
     iters: int
     refresh: int = 6  # R; R = 1 supervises only t_S (a warm-up-only phase)
     fresh_optimizer: bool = False  # start the phase with a new optimiser state
@@ -146,6 +146,10 @@ class TrainConfig:
     # exemplar (renderer.vignette; 4: a thin lens's natural vignetting); 0: paper, none
     supersample: int = 1  # samples per pixel side of those renders over the bilinear maps (renderer.render_footprint);
     # 1: the pixel centre, the paper's
+    # the zeroth-order teacher's schedule (ode.distil): a run with ``distil`` phases first trains the zeroth-order model
+    # of this config on these phases (in the run's ``teacher/`` folder), then regresses the ODE onto its trajectory;
+    # () for a run without one
+    teacher_phases: tuple[PhaseConfig, ...] = ()
     roughness_min: float = 0.0  # the smallest GGX alpha the maps hold (above renderer.ALPHA_MIN): under a flash next
     # to the lens a near-mirror's lobe is seen at a pixel or two only, so a rendered texture barely constrains it;
     # 0: the renderer's own clamp, the paper's
@@ -159,6 +163,10 @@ class TrainConfig:
         them."""
         weights = {n: w for n in LOSS_WEIGHTS if (w := getattr(phase, n)) is not None}
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
+
+    def teacher_config(self) -> TrainConfig:
+        """The zeroth-order run the ``distil`` phases learn from: this config, order 0, on ``teacher_phases``."""
+        return dataclasses.replace(self, order=0, phases=self.teacher_phases, teacher_phases=())
 
     def locate(self, it: int) -> tuple[int, int]:
         """The index of the phase iteration ``it`` belongs to and ``it``'s index in that phase (the last phase for
@@ -199,6 +207,20 @@ class TrainConfig:
         losses = VARIANTS[self.kind].phases
         if not self.phases or any(p.loss not in losses for p in self.phases):
             raise ConfigError(f"field 'phases' must list at least one phase, each with a loss of {', '.join(losses)}")
+        distils = any(p.loss == "distil" for p in self.phases)
+        if distils != bool(self.teacher_phases):
+            raise ConfigError("'distil' phases and 'teacher_phases' go together: the teacher is what they learn from")
+        if self.teacher_phases:
+            if self.order != 1:
+                raise ConfigError(
+                    f"this {self.kind} {self.preset} schedule distils a zeroth-order teacher into the ODE (order 1); "
+                    f"for the zeroth-order model itself use --preset direct"
+                )
+            if any(p.loss == "distil" for p in self.teacher_phases):
+                raise ConfigError(
+                    "field 'teacher_phases' must not hold a 'distil' phase (the teacher learns the frames)"
+                )
+            self.teacher_config().check()
         positive = {
             "size": self.size,
             "frames": self.frames,
@@ -219,6 +241,7 @@ class TrainConfig:
             "unet.head_dim": self.unet.head_dim,
         }
         positive.update({f"phases[{i}].iters": p.iters for i, p in enumerate(self.phases)})
+        positive.update({f"teacher_phases[{i}].iters": p.iters for i, p in enumerate(self.teacher_phases)})
         positive.update({f"phases[{i}].refresh": p.refresh for i, p in enumerate(self.phases)})
         positive.update({f"unet.widths[{i}]": w for i, w in enumerate(self.unet.widths)})
         for name, v in positive.items():
@@ -253,17 +276,14 @@ class TrainConfig:
             VARIANTS[self.kind].check_config(self.at_phase(p))
 
     def with_iters(self, iters: int) -> TrainConfig:
-        """Scale every phase so that they add up to ``iters`` (at least one iteration each)."""
+        """Scale every phase so that they add up to ``iters`` (at least one iteration each); the teacher's phases
+        scale by the same ratio."""
         if iters < len(self.phases):
             raise ConfigError(f"iters must be at least the number of phases ({len(self.phases)}), got {iters}")
-        total = self.iters
-        phases, left = [], iters
-        for i, p in enumerate(self.phases):
-            after = len(self.phases) - 1 - i  # phases still to come, each keeps at least one iteration
-            n = left if not after else min(max(1, round(p.iters * iters / total)), left - after)
-            phases.append(dataclasses.replace(p, iters=n))
-            left -= n
-        return dataclasses.replace(self, phases=tuple(phases))
+        teacher = self.teacher_phases
+        if teacher:
+            teacher = _scaled(teacher, max(len(teacher), round(sum(p.iters for p in teacher) * iters / self.iters)))
+        return dataclasses.replace(self, phases=_scaled(self.phases, iters), teacher_phases=teacher)
 
     def extended_to(self, iters: int) -> TrainConfig:
         """The same schedule with the last phase lengthened so the total is ``iters`` (resuming for longer keeps
@@ -275,6 +295,18 @@ class TrainConfig:
         return dataclasses.replace(
             self, phases=self.phases[:-1] + (dataclasses.replace(last, iters=last.iters + extra),)
         )
+
+
+def _scaled(phases: tuple[PhaseConfig, ...], iters: int) -> tuple[PhaseConfig, ...]:
+    """``phases`` scaled to add up to ``iters``, at least one iteration each."""
+    total = sum(p.iters for p in phases)
+    scaled, left = [], iters
+    for i, p in enumerate(phases):
+        after = len(phases) - 1 - i  # phases still to come, each keeps at least one iteration
+        n = left if not after else min(max(1, round(p.iters * iters / total)), left - after)
+        scaled.append(dataclasses.replace(p, iters=n))
+        left -= n
+    return tuple(scaled)
 
 
 def preset_order(kind: str, name: str) -> int:
@@ -386,7 +418,20 @@ _SVBRDF_PAPER = TrainConfig(
 # learning-rate floor stays at 1e-4: 2.5e-4 (the RGB quick preset's) lowered Gram on five of the six dataset runs but
 # gave the bundled copper exemplar, the demo's, a pixel grid and time order 0.74 (README, "Quality figures"). About
 # 13-15 minutes on 2 cores.
-_SVBRDF_QUICK = dataclasses.replace(
+# the zeroth-order model's svBRDF schedule (the `direct` preset, and the quick preset's teacher): 4,680 local iterations
+# on 32^2 crops without the mean-colour term, then 600 on the whole frame with it. The colour term on the crops cost
+# honeycomb_melting its structure (0.96 -> 0.68); on whole frames only it brings the mean colour onto the exemplar's
+# path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 -> 0.18 on honeycomb_melting) and keeps the crops'
+# texture. Its init phase is short for the reason given at the quick preset: after 1,200 init iterations
+# honeycomb_melting was one constant frame at every time; 120 give the average look without that (README, "The direct
+# preset").
+_SVBRDF_ZEROTH_PHASES = (
+    PhaseConfig("init", 120, 1, lr=2e-3, colour_weight=0.0),
+    PhaseConfig("local", 4680, 6, fresh_optimizer=True, lr=5e-4, colour_weight=0.0),
+    PhaseConfig("local", 600, 6, crop=64, crops=1, lr=5e-4, colour_weight=1.0),
+)
+
+_SVBRDF_SMALL = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
     size=64,
@@ -413,7 +458,7 @@ _SVBRDF_QUICK = dataclasses.replace(
 # fine as the quick preset, its last 600 local iterations on the whole 128^2 frame (3.4x a crop iteration's cost).
 # About an hour on 2 cores (README, "Quality figures").
 _SVBRDF_LONG = dataclasses.replace(
-    _SVBRDF_QUICK,
+    _SVBRDF_SMALL,
     preset="long",
     size=128,
     crop=64,
@@ -428,24 +473,20 @@ _SVBRDF_LONG = dataclasses.replace(
     warmup="seeded",
 )
 
-# direct: the zeroth-order model on the quick recipe, coarse to fine with more iterations: 4,680 local iterations on
-# 32^2 crops without the mean-colour term, then 600 on the whole frame with it (colour_weight 1 in that phase only). The
-# colour term on the crops cost honeycomb_melting its structure (0.96 -> 0.68); on whole frames only it brings the mean
-# colour onto the exemplar's path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 -> 0.18 on honeycomb_melting)
-# and keeps the crops' texture. Its init phase is as short as the quick preset's for the same reason: after the earlier
-# quick preset's 400 init iterations scaled to 1,200, honeycomb_melting was one constant frame at every time; 120 give
-# the average look without that (README, "The direct preset").
+# direct: the zeroth-order model on the quick recipe, coarse to fine with more iterations (_SVBRDF_ZEROTH_PHASES).
 _SVBRDF_DIRECT = dataclasses.replace(
-    _SVBRDF_QUICK,
+    _SVBRDF_SMALL,
     preset="direct",
     order=0,
-    phases=(
-        PhaseConfig("init", 120, 1, lr=2e-3),
-        PhaseConfig("local", 4680, 6, fresh_optimizer=True, lr=5e-4),
-        PhaseConfig("local", 600, 6, crop=64, crops=1, lr=5e-4, colour_weight=1.0),
-    ),
+    phases=_SVBRDF_ZEROTH_PHASES,
     colour_weight=0.0,
     checkpoint_every=200,
+)
+
+_SVBRDF_QUICK = dataclasses.replace(
+    _SVBRDF_SMALL,
+    teacher_phases=_SVBRDF_ZEROTH_PHASES,
+    phases=(PhaseConfig("distil", 5500, 11, lr=1e-3),),
 )
 
 

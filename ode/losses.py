@@ -70,6 +70,12 @@ def highlight(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"]) -> Float[Arr
 LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss}
 
 
+def distil(z: Float[Array, "h w c"], target: Float[Array, "h w k"]) -> Float[Array, ""]:
+    """Mean squared difference of the state's first k channels (those with a meaning: the image, or the maps and the
+    height) from a teacher's state for the same noise and time (ode.distil); the free channels stay the ODE's own."""
+    return jnp.mean(jnp.square(z[..., : target.shape[-1]] - target))
+
+
 def range_penalty_l1(x: Array, lo: float = 0.0, hi: float = 1.0) -> Float[Array, ""]:
     """RGB: mean |x - clip(x, lo, hi)|."""
     return jnp.mean(jnp.abs(x - jnp.clip(x, lo, hi)))

@@ -21,7 +21,7 @@ from ndae import renderer
 
 from .config import LOSS_WEIGHTS, ConfigError
 from .features import FeatureNet
-from .losses import LOSSES, highlight, mean_colour, palette, range_penalty_l1, range_penalty_l2
+from .losses import LOSSES, distil, highlight, mean_colour, palette, range_penalty_l1, range_penalty_l2
 from .unet import UNet, UNetConfig
 
 CENTRE_LIGHT = renderer.LIGHTS["centre"]  # the capture flash, next to the lens
@@ -113,7 +113,7 @@ class RGBVariant(Variant):
     penalty_weight: float = eqx.field(static=True, default=100.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="rgb")
-    phases: ClassVar[tuple[str, ...]] = ("global",)
+    phases: ClassVar[tuple[str, ...]] = ("global", "distil")
     picture_is: ClassVar[str] = "the image (latent channels 0-2)"
     label: ClassVar[str] = "RGB"
 
@@ -152,8 +152,10 @@ class RGBVariant(Variant):
         return z[..., :3] * 0.5 + 0.5
 
     def loss(
-        self, phase: str, model: Model, z: Float[Array, "h w c"], target: Float[Array, "s s 3"], key
+        self, phase: str, model: Model, z: Float[Array, "h w c"], target: Float[Array, "th tw k"], key
     ) -> Float[Array, ""]:
+        if phase == "distil":
+            return distil(z, target)
         if phase != "global":
             raise ValueError(f"RGB variant has no '{phase}' loss")
         return self.image_loss(self.appearance(model, z), self.features(target), key)
@@ -214,7 +216,7 @@ class SVBRDFVariant(Variant):
     roughness_min: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="svbrdf")
-    phases: ClassVar[tuple[str, ...]] = ("init", "local")
+    phases: ClassVar[tuple[str, ...]] = ("init", "local", "distil")
     has_maps: ClassVar[bool] = True
     label: ClassVar[str] = "svBRDF"
     picture_is: ClassVar[str] = (
@@ -283,8 +285,12 @@ class SVBRDFVariant(Variant):
         def scaled(crop: int) -> int:
             return crop and max(m, round(size * crop / cfg.size / m) * m)
 
-        phases = tuple(dataclasses.replace(p, crop=scaled(p.crop)) for p in cfg.phases)
-        return dataclasses.replace(cfg, size=size, crop=scaled(cfg.crop), phases=phases)
+        def each(phases):
+            return tuple(dataclasses.replace(p, crop=scaled(p.crop)) for p in phases)
+
+        return dataclasses.replace(
+            cfg, size=size, crop=scaled(cfg.crop), phases=each(cfg.phases), teacher_phases=each(cfg.teacher_phases)
+        )
 
     def intensity(self, model: Model) -> Float[Array, ""]:
         return jnp.exp(model.extra["log_intensity"])
@@ -373,13 +379,15 @@ class SVBRDFVariant(Variant):
         return loss
 
     def loss(
-        self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "s s 3"], key
+        self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "th tw k"], key
     ) -> Float[Array, ""]:
+        if phase == "distil":
+            return distil(z, target)
         if phase == "init":
             return self._init_loss(model, z, target, key) + self._penalty(z)
         if phase == "local":
             return self._local_loss(model, z, target, key) + self._penalty(z)
-        raise ValueError(f"svBRDF variant has no '{phase}' loss (init, local)")
+        raise ValueError(f"svBRDF variant has no '{phase}' loss (init, local, distil)")
 
     def picture_of(self, image: Float[ArrayLike, "h w 3"]) -> Float[Array, "h w 3"]:
         """The albedo that displays as ``image``: the renderer's tone map (gamma 2.2) inverted."""

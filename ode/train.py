@@ -46,6 +46,7 @@ from .checkpoint import (
     write_json,
 )
 from .config import TrainConfig
+from .distil import TEACHER, Teacher, teacher_state, teacher_states
 from .dynamics import Dynamics, make_dynamics
 from .exemplar import Exemplar, load_exemplar, training_frames
 from .features import WeightsSource, load_features
@@ -134,11 +135,13 @@ def _train_step(update: Callable, kinetic: float, dynamics: Dynamics) -> Callabl
     return step
 
 
-def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> Callable:
+def make_inference(
+    cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar, teacher: Teacher | None = None
+) -> Callable:
     """The inference loss that drives the plateau schedule: one trajectory from fixed noise at t_I, scored at six
-    fixed times in [t_S, t_E] against the frames shown then. ``inference(variant, phase, model, size)`` (``size``:
-    the phase's ODE size) returns (loss,
-    the six appearances (the preview), solver steps)."""
+    fixed times in [t_S, t_E] against the frames shown then (a ``distil`` phase: the teacher's states for the same
+    noise). ``inference(variant, phase, model, size)`` (``size``: the phase's ODE size) returns (loss, the six
+    appearances (the preview), solver steps)."""
     max_steps = EVAL_STEP_FACTOR * cfg.max_steps
     ts = np.linspace(cfg.t_start, cfg.t_end, 6).astype(np.float32)
     targets = exemplar.frames[exemplar.index_at(ts)]
@@ -146,8 +149,9 @@ def make_inference(cfg: TrainConfig, dynamics: Dynamics, exemplar: Exemplar) -> 
 
     def inference(variant, phase: str, model, size: int) -> tuple[float, np.ndarray, int]:
         z0 = variant.noise(jax.random.PRNGKey(cfg.seed + EVAL_NOISE_SEED), size, cfg.unet.channels)
+        wanted = teacher_states(teacher, z0, jnp.asarray(ts)) if phase == "distil" else targets
         loss, images, steps, ok = evaluate(
-            variant, phase, model, z0, jnp.asarray(ts), targets, jax.random.PRNGKey(cfg.seed + 1)
+            variant, phase, model, z0, jnp.asarray(ts), wanted, jax.random.PRNGKey(cfg.seed + 1)
         )
         check_solve(ok, steps, max_steps, cfg.t_warmup, cfg.t_end)
         return float(loss), np.asarray(images), int(steps)
@@ -272,6 +276,7 @@ class _Loop:
     supervision: Supervision
     frames: np.ndarray  # numpy: indexing a device array with a new Python int would compile each time
     key: PRNGKeyArray  # iteration i draws from fold_in(key, i)
+    teacher: Teacher | None  # what ``distil`` phases learn from
 
     def enter_phase(self, p: _Progress, i: int) -> tuple[Any, int, int]:
         """The phase of iteration ``i``, its index and the iteration's index in it; at a phase's first iteration,
@@ -279,6 +284,8 @@ class _Loop:
         idx, local = self.cfg.locate(i)
         phase = self.cfg.phases[idx]
         if local == 0:
+            if phase.loss == "distil":  # the teacher's renders are the targets: its flash, not one of our own
+                p.model = eqx.tree_at(lambda m: m.extra, p.model, self.teacher.model.extra)
             if phase.fresh_optimizer:
                 p.opt_state = self.opt.init(eqx.filter(p.model, eqx.is_inexact_array))
             if phase.lr is not None or phase.fresh_optimizer or phase.crop or phase.crops:
@@ -286,19 +293,30 @@ class _Loop:
             p.set_lr()
         return phase, idx, local
 
+    def keys(self, i: int) -> tuple[PRNGKeyArray, PRNGKeyArray, PRNGKeyArray]:
+        """Iteration ``i``'s draws: its refresh noise, its time in the stratum and its loss."""
+        nkey, tkey, lkey = jax.random.split(jax.random.fold_in(self.key, i), 3)
+        return nkey, tkey, lkey
+
     def iteration(self, p: _Progress, i: int) -> dict[str, Any]:
         """One step of Alg. 1 on ``p``; returns the log record."""
         phase, idx, local = self.enter_phase(p, i)
         cfg, variant = self.phase_cfgs[idx], self.variants[idx]
         size = variant.ode_size(cfg)
-        refresh = self.supervision.refresh(phase.refresh)
+        # a teacher has a state at every time, so distil phases are supervised at dense times even on key frames
+        supervision = (
+            dataclasses.replace(self.supervision, sparse=False) if phase.loss == "distil" else self.supervision
+        )
+        refresh = supervision.refresh(phase.refresh)
         k = local % refresh
-        nkey, tkey, lkey = jax.random.split(jax.random.fold_in(self.key, i), 3)
+        _, tkey, lkey = self.keys(i)
+        noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)  # the cycle's, drawn at its start
         if k == 0:
-            p.z, p.t0 = variant.noise(nkey, size, cfg.unet.channels), cfg.t_warmup
-        t1, j = self.supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
+            p.z, p.t0 = noise, cfg.t_warmup
+        t1, j = supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
         tic = time.perf_counter()
-        t0, target = jnp.float32(p.t0), self.frames[j]
+        t0 = jnp.float32(p.t0)
+        target = teacher_state(self.teacher, noise, jnp.float32(t1)) if phase.loss == "distil" else self.frames[j]
         model, opt_state, loss, carry, steps, ok = self.step(
             variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey
         )
@@ -362,6 +380,7 @@ def train(
     ``--resume`` can finish the run. ``weights``: where VGG-19 is looked for (``features: auto`` / ``vgg19``)."""
     from tqdm import tqdm
 
+    started = time.perf_counter()
     run = Path(run_dir)
     cfg, exemplar_path = _resolve_run(run, cfg, resume, extend_to, exemplar_path)
     cfg.check()
@@ -379,6 +398,14 @@ def train(
         remove_stale_temporaries(run)
         start, state = _Progress.start(run, like, cfg, resume)
         write_json(run / CONFIG, _run_meta(cfg, exemplar_path, features, whole, exemplar))
+        result = {"run": str(run), "iters_done": start, "iters_total": cfg.iters, "final_loss": None}
+        result["features"] = features.info["features"]
+        teacher = None
+        if cfg.teacher_phases:
+            left = None if time_budget is None else time_budget - (time.perf_counter() - started)
+            teacher, result["teacher"] = _teacher(exemplar_path, run, cfg, progress, left, weights)
+            if teacher is None:  # its time ran out: the ODE starts when the teacher is done
+                return {**result, "seconds": round(time.perf_counter() - started, 1)}
         dynamics = make_dynamics(cfg)
         phase_cfgs = tuple(cfg.at_phase(p) for p in cfg.phases)
         loop = _Loop(
@@ -388,14 +415,15 @@ def train(
             tuple(make_variant(c, features) for c in phase_cfgs),
             opt,
             make_train_step(opt, cfg, dynamics),
-            make_inference(cfg, dynamics, exemplar),
+            make_inference(cfg, dynamics, exemplar, teacher),
             Supervision(exemplar, sparse=cfg.keyframes > 0),
             exemplar.frames,
             jax.random.PRNGKey(cfg.seed),
+            teacher,
         )
         end = cfg.iters if stop_after is None else min(cfg.iters, stop_after)
-        started = time.perf_counter()
-        style = dict(desc=f"train {cfg.kind} ({jax.default_backend()})", unit="it", dynamic_ncols=True)
+        model = "zeroth order" if cfg.order == 0 else "ODE"
+        style = dict(desc=f"train {cfg.kind} {model} ({jax.default_backend()})", unit="it", dynamic_ncols=True)
         losses: list[float] = []
         with tqdm(total=cfg.iters, initial=start, disable=not progress, **style) as bar:
             with open(run / LOG, "a") as log:
@@ -412,10 +440,28 @@ def train(
                     if out_of_time:
                         end = i + 1
                         break
-        return {
-            "run": str(run),
-            "iters_done": end,
-            "iters_total": cfg.iters,
-            "final_loss": losses[-1] if losses else None,
-            "features": features.info["features"],
-        }
+        seconds = round(time.perf_counter() - started, 1)  # the whole call's, the teacher's included
+        return {**result, "iters_done": end, "final_loss": losses[-1] if losses else None, "seconds": seconds}
+
+
+def _teacher(
+    exemplar_path, run: Path, cfg: TrainConfig, progress: bool, time_budget: float | None, weights: WeightsSource
+) -> tuple[Teacher | None, dict[str, Any]]:
+    """Train (or resume) the zeroth-order teacher of ``cfg`` in ``run/teacher``; (the trained teacher, or None when
+    ``time_budget`` ended its training early; its :func:`train` result)."""
+    folder = run / TEACHER
+    done = train(
+        exemplar_path,
+        folder,
+        cfg.teacher_config(),
+        resume=(folder / CONFIG).exists(),
+        progress=progress,
+        time_budget=time_budget,
+        weights=weights,
+    )
+    if done["iters_done"] < done["iters_total"]:
+        return None, done
+    tcfg, _ = load_config(folder)
+    variant = make_variant(tcfg, None)
+    _, state = load_checkpoint(folder / CHECKPOINT, state_template(variant, tcfg, make_optimizer(tcfg.lr), tcfg.iters))
+    return Teacher(state["model"], variant.shown_channels(tcfg)), done

@@ -141,12 +141,14 @@ def trained_run(tmp_path_factory):
 
 
 def tiny_svbrdf_config(**changes):
-    """A tiny svBRDF config (16^2 frames, 8^2 crops x 2, widths 8/16) on the quick preset."""
+    """A tiny svBRDF config (16^2 frames, 8^2 crops x 2, widths 8/16) on the quick preset's settings, trained on the
+    exemplar itself (no teacher: the tests pass the phases they train)."""
     from ndae.ode.config import preset
     from ndae.ode.unet import UNetConfig
 
     cfg = dataclasses.replace(
         preset("svbrdf", "quick"),
+        teacher_phases=(),
         size=16,
         crop=8,
         crops=2,

@@ -92,8 +92,8 @@ def test_direct_preset_is_the_zeroth_order_model_and_resumes_as_one(spots_gif, t
     assert rgb.order == svbrdf.order == 0 and rgb.iters == svbrdf.iters == 5400
     # a short init phase, then crops without the mean-colour term and whole frames with it
     assert [(p.loss, p.iters, p.crop, p.colour_weight) for p in svbrdf.phases] == [
-        ("init", 120, 0, None),
-        ("local", 4680, 0, None),
+        ("init", 120, 0, 0.0),
+        ("local", 4680, 0, 0.0),
         ("local", 600, 64, 1.0),
     ]
     assert svbrdf.colour_weight == 0 and svbrdf.crop == 32

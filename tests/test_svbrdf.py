@@ -218,7 +218,9 @@ def test_supersample_renders_each_pixels_footprint_in_the_appearance_and_the_cro
 
 def test_the_flash_intensity_starts_where_the_config_says():
     """intensity_init = pi: a white diffuse albedo renders white at the pixel under the flash from the start."""
-    cfg = dataclasses.replace(preset("svbrdf", "quick"), size=9, crop=9, phases=(PhaseConfig("local", 1, 1),))
+    cfg = dataclasses.replace(
+        preset("svbrdf", "quick"), size=9, crop=9, phases=(PhaseConfig("local", 1, 1),), teacher_phases=()
+    )
     unet = UNetConfig(channels=18, widths=(8, 16), attention=False)
     for start, centre in ((1.0, (1 / np.pi) ** (1 / 2.2)), (np.pi, 1.0)):
         v = make_variant(dataclasses.replace(cfg, intensity_init=start), None)
@@ -436,7 +438,8 @@ def test_a_phase_can_set_its_own_loss_weights():
 def test_iters_scale_every_phase_and_keep_each_one():
     from ndae.ode.config import ConfigError
 
-    cfg = preset("svbrdf", "quick")
+    phases = (PhaseConfig("init", 120, 1), PhaseConfig("local", 2400, 6), PhaseConfig("local", 600, 6, crop=64))
+    cfg = dataclasses.replace(preset("svbrdf", "long"), phases=phases)
     assert [p.iters for p in cfg.with_iters(cfg.iters).phases] == [p.iters for p in cfg.phases]
     assert [p.iters for p in cfg.with_iters(4).phases] == [1, 2, 1]  # rounding alone would leave the last one none
     assert [p.iters for p in cfg.with_iters(1560).phases] == [60, 1200, 300]

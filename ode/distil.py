@@ -1,0 +1,41 @@
+"""The zeroth-order model as the ODE's teacher: ``distil`` phases regress the ODE's states onto a trained zeroth-order
+run's.
+
+The zeroth-order model (ode.dynamics.ZerothOrder) learns an exemplar's process in a fraction of the ODE's time, and
+its whole trajectory is one network pass per time; the ODE learns continuation past t_E and dynamics transfer, which
+the direct map cannot give. A run with ``teacher_phases`` trains that model first (in its ``teacher/`` folder, a run
+of its own: resumable, its log and previews there), then its ``distil`` phases follow Alg. 1 as every phase does,
+with one change: the target of iteration k of a refresh cycle is the teacher's state for the cycle's noise at the
+iteration's time, not an exemplar frame (the mean squared difference of the channels with a meaning, ode.losses.distil).
+The cycle's noise is drawn from its first iteration's key, so a resumed run draws the same without storing it.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+from jaxtyping import Array, Float
+
+from .projection import Model
+
+TEACHER = "teacher"  # the teacher's run folder, inside the run that learns from it
+
+
+class Teacher(eqx.Module):
+    """A trained zeroth-order model; its states are cut to the ``shown`` channels (the free ones are the ODE's)."""
+
+    model: Model
+    shown: int = eqx.field(static=True)
+
+    def state(self, noise: Float[Array, "s s c"], t: Float[Array, ""]) -> Float[Array, "s s k"]:
+        return self.model(t, noise)[..., : self.shown]
+
+
+@eqx.filter_jit
+def teacher_state(teacher: Teacher, noise: Float[Array, "s s c"], t: Float[Array, ""]) -> Float[Array, "s s k"]:
+    return teacher.state(noise, t)
+
+
+@eqx.filter_jit
+def teacher_states(teacher: Teacher, noise: Float[Array, "s s c"], ts: Float[Array, " n"]) -> Float[Array, "n s s k"]:
+    return jax.lax.map(lambda t: teacher.state(noise, t), ts)

@@ -1,0 +1,148 @@
+"""The zeroth-order teacher and the ``distil`` phases that regress the ODE onto its trajectory (ode.distil)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import COPPER, tiny_svbrdf_config
+
+from ndae.ode.checkpoint import load_config
+from ndae.ode.config import LOSS_WEIGHTS, ConfigError, PhaseConfig, preset
+from ndae.ode.distil import TEACHER
+from ndae.ode.losses import distil
+from ndae.ode.projection import make_variant
+from ndae.ode.sample import load_run
+from ndae.ode.train import train
+
+
+def test_the_distil_loss_compares_the_channels_with_a_meaning_only():
+    z = jax.random.normal(jax.random.PRNGKey(0), (8, 8, 18))
+    assert float(distil(z, z[..., :9])) == 0.0
+    assert float(distil(z, z[..., :9] + 0.1)) == pytest.approx(0.01, rel=1e-4)
+    free = z.at[..., 9:].add(5.0)  # the free channels are the ODE's own
+    assert float(distil(free, z[..., :9] + 0.1)) == pytest.approx(0.01, rel=1e-4)
+    for kind, shown in (("svbrdf", 9), ("rgb", 3)):
+        cfg = preset(kind, "quick")
+        v = make_variant(cfg, None)
+        model = v.init_model(cfg.unet, jax.random.PRNGKey(1))
+        target = z[..., :shown] - 0.2
+        assert float(v.loss("distil", model, z, target, jax.random.PRNGKey(2))) == pytest.approx(0.04, rel=1e-4)
+
+
+def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
+    """The teacher of the svBRDF quick preset is the `direct` preset's run: every setting that changes what is
+    trained is the same, phase by phase (only the name and the checkpoint interval differ)."""
+    teacher, direct = preset("svbrdf", "quick").teacher_config(), preset("svbrdf", "direct")
+    assert teacher.order == 0 and not teacher.teacher_phases and teacher.phases == direct.phases
+    ignored = {"preset", "checkpoint_every", *LOSS_WEIGHTS}
+    for f in dataclasses.fields(teacher):
+        if f.name not in ignored:
+            assert getattr(teacher, f.name) == getattr(direct, f.name), f.name
+    for a, b in zip(teacher.phases, direct.phases):
+        assert [getattr(teacher.at_phase(a), n) for n in LOSS_WEIGHTS] == [
+            getattr(direct.at_phase(b), n) for n in LOSS_WEIGHTS
+        ]
+    quick = preset("svbrdf", "quick")
+    assert [p.loss for p in quick.phases] == ["distil"] and quick.order == 1
+
+
+def test_the_teacher_follows_iters_and_size():
+    from ndae.ode.config import configured
+
+    quick = preset("svbrdf", "quick")
+    short = quick.with_iters(quick.iters // 10)
+    assert short.iters == quick.iters // 10
+    assert sum(p.iters for p in short.teacher_phases) == round(sum(p.iters for p in quick.teacher_phases) / 10)
+    tiny = quick.with_iters(2)
+    assert [p.iters for p in tiny.teacher_phases] == [1, 1, 1] and tiny.iters == 2  # each teacher phase keeps one
+    small = configured("svbrdf", "quick", size=16)
+    assert small.crop == 8 and [p.crop for p in small.teacher_phases] == [0, 0, 16]  # the whole frame stays whole
+    small.check()
+
+
+def test_a_distil_schedule_needs_its_teacher_and_the_ode():
+    quick = preset("svbrdf", "quick")
+    with pytest.raises(ConfigError, match="'distil' phases and 'teacher_phases' go together"):
+        dataclasses.replace(quick, teacher_phases=()).check()
+    with pytest.raises(ConfigError, match="'distil' phases and 'teacher_phases' go together"):
+        dataclasses.replace(preset("svbrdf", "direct"), teacher_phases=quick.teacher_phases, order=1).check()
+    with pytest.raises(ConfigError, match="use --preset direct"):
+        dataclasses.replace(quick, order=0).check()
+    with pytest.raises(ConfigError, match="must not hold a 'distil' phase"):
+        dataclasses.replace(quick, teacher_phases=quick.phases).check()
+    # the teacher's own config is checked too
+    bad = (PhaseConfig("local", 10, 6, crop=128),)
+    with pytest.raises(ConfigError, match="crop size 128 must be .* at most the frame size 64"):
+        dataclasses.replace(quick, teacher_phases=bad).check()
+
+
+def _distil_config():
+    return tiny_svbrdf_config(
+        teacher_phases=(PhaseConfig("init", 3, 1, lr=1e-2), PhaseConfig("local", 4, 3, fresh_optimizer=True, lr=2e-3)),
+        phases=(PhaseConfig("distil", 16, 4, lr=1e-2),),
+        eval_every=8,
+        checkpoint_every=4,
+    )
+
+
+@pytest.fixture(scope="module")
+def distilled(tmp_path_factory):
+    """A tiny distilled run trained straight, and the same run stopped inside the teacher, then inside a refresh
+    cycle of the ODE, and resumed twice."""
+    root = tmp_path_factory.mktemp("distil")
+    cfg = _distil_config()
+    straight = train(COPPER, root / "straight", cfg, progress=False)
+    first = train(COPPER, root / "resumed", cfg, progress=False, time_budget=-1)  # out of time after one iteration
+    second = train(COPPER, root / "resumed", cfg, progress=False, resume=True, stop_after=6)  # k = 2 of 4
+    third = train(COPPER, root / "resumed", cfg, progress=False, resume=True)
+    return root, cfg, (straight, first, second, third)
+
+
+def test_a_distilled_run_trains_its_teacher_first_and_resumes_exactly(distilled):
+    root, cfg, (straight, first, second, third) = distilled
+    assert first["teacher"]["iters_done"] == 1 and first["iters_done"] == 0  # the ODE waits for its teacher
+    assert second["teacher"]["iters_done"] == 7 and second["iters_done"] == 6 and third["iters_done"] == 16
+    for run in ("straight", "resumed"):
+        teacher_cfg, _ = load_config(root / run / TEACHER)
+        assert teacher_cfg.order == 0 and teacher_cfg.phases == cfg.teacher_phases and not teacher_cfg.teacher_phases
+    for name in ("checkpoint.ndae", f"{TEACHER}/checkpoint.ndae"):
+        assert (root / "straight" / name).read_bytes() == (root / "resumed" / name).read_bytes(), name
+    logs = [
+        [json.loads(line) for line in (root / r / "log.jsonl").read_text().splitlines()]
+        for r in ("straight", "resumed")
+    ]
+    assert logs[0] == [dict(r, seconds=s["seconds"]) for r, s in zip(logs[1], logs[0])] and len(logs[0]) == 16
+    assert {r["phase"] for r in logs[0]} == {"distil"} and straight["final_loss"] == third["final_loss"]
+
+
+def test_distil_targets_are_the_teachers_states_for_the_cycles_noise(distilled):
+    """Iteration 0 recomputed by hand: the cycle's noise from the iteration's key, the ODE's one-pass first frame
+    from the initial field, the teacher's state at t_S for the same noise; after training the ODE is closer to
+    the teacher on noise it never saw, and renders with the teacher's flash."""
+    root, cfg, _ = distilled
+    run, teacher = load_run(root / "straight"), load_run(root / "straight" / TEACHER)
+    variant, shown = run.variant, run.variant.shown_channels(cfg)
+    log = [json.loads(line) for line in (root / "straight" / "log.jsonl").read_text().splitlines()]
+    start = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
+    noise = variant.noise(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0), 3)[0], cfg.crop, 18)
+    first = start(jnp.float32(cfg.t_warmup), noise)  # warmup "direct": the network's output at t_I
+    target = teacher.model(jnp.float32(cfg.t_start), noise)[..., :shown]
+    assert log[0]["t1"] == cfg.t_start and log[0]["loss"] == pytest.approx(float(distil(first, target)), rel=1e-4)
+    assert float(run.model.extra["log_intensity"]) == float(teacher.model.extra["log_intensity"])
+
+    other = variant.noise(jax.random.PRNGKey(99), cfg.crop, 18)
+    ts = jnp.linspace(cfg.t_start, cfg.t_end, 5)
+
+    def gap(model):
+        from ndae.ode.dynamics import make_dynamics
+
+        zs, _, ok = make_dynamics(cfg).trajectory(model, other, cfg.t_warmup, ts, 256)
+        wanted = jax.vmap(lambda t: teacher.model(t, other))(ts)[..., :shown]
+        return float(np.mean(np.square(np.asarray(zs[..., :shown]) - np.asarray(wanted))))
+
+    assert gap(run.model) < 0.8 * gap(start)
