@@ -406,31 +406,28 @@ _SVBRDF_PAPER = TrainConfig(
     plateau_patience=2500,
 )
 
-# quick: sized for 2 CPU cores: 64^2 frames, 32^2 crops, 4 crops or shuffles, widths 16/32. As for RGB, the first
-# frame is the network's output at t_I (warmup "direct") and noise of std 0.5 at t_I starts the maps mostly in
-# range. The init phase is short: its loss (renders of shuffled pixels against shuffled target pixels) is minimised by
-# maps that are the same everywhere, and a first frame computed in one pass can settle there (honeycomb_melting after
-# 1,200 init iterations: one constant frame; ``_SVBRDF_DIRECT`` below). Coarse to fine: the local phase trains on
-# 32^2 crops, then its last 600 iterations on the whole frame (one 64^2 crop), which alone holds a texture's large
-# shapes and the frame's contrast (watercolor_painting on crops only: its colour path missed, whatever the weights);
-# a whole-frame iteration costs 3.5x a crop one. That phase starts again at 5e-4: at the floor the crops phase ends
-# at, honeycomb_melting's melt still lagged. The colour term keeps the mean colour on the exemplar's path. The
-# learning-rate floor stays at 1e-4: 2.5e-4 (the RGB quick preset's) lowered Gram on five of the six dataset runs but
-# gave the bundled copper exemplar, the demo's, a pixel grid and time order 0.74 (README, "Quality figures"). About
-# 13-15 minutes on 2 cores.
-# the zeroth-order model's svBRDF schedule (the `direct` preset, and the quick preset's teacher): 4,680 local iterations
-# on 32^2 crops without the mean-colour term, then 600 on the whole frame with it. The colour term on the crops cost
-# honeycomb_melting its structure (0.96 -> 0.68); on whole frames only it brings the mean colour onto the exemplar's
-# path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 -> 0.18 on honeycomb_melting) and keeps the crops'
-# texture. Its init phase is short for the reason given at the quick preset: after 1,200 init iterations
-# honeycomb_melting was one constant frame at every time; 120 give the average look without that (README, "The direct
-# preset").
+# the zeroth-order model's svBRDF schedule (the `direct` preset, and the quick preset's teacher): a short init phase,
+# 4,680 local iterations on 32^2 crops without the mean-colour term, then 600 on the whole frame with it. The init
+# loss (renders of shuffled pixels against shuffled target pixels) is minimised by maps that are the same everywhere,
+# and a direct map can settle there (honeycomb_melting after 1,200 init iterations: one constant frame at every time);
+# 120 give the average look without that. The whole frame alone holds a texture's large shapes and the frame's
+# contrast (watercolor_painting on crops only: its colour path missed, whatever the weights); the colour term on the
+# crops cost honeycomb_melting its structure (0.96 -> 0.68), on whole frames only it brings the mean colour onto the
+# exemplar's path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 -> 0.18 on honeycomb_melting) and keeps the
+# crops' texture (README, "The direct preset").
 _SVBRDF_ZEROTH_PHASES = (
     PhaseConfig("init", 120, 1, lr=2e-3, colour_weight=0.0),
     PhaseConfig("local", 4680, 6, fresh_optimizer=True, lr=5e-4, colour_weight=0.0),
     PhaseConfig("local", 600, 6, crop=64, crops=1, lr=5e-4, colour_weight=1.0),
 )
 
+# the svBRDF settings sized for 2 CPU cores (the quick, direct and long presets'): 64^2 frames, 32^2 crops, 4 crops or
+# shuffles, widths 16/32; as for RGB the first frame is the network's output at t_I (warmup "direct") and noise of std
+# 0.5 at t_I starts the maps mostly in range. Its phases train the ODE on the frames, coarse to fine: 2,400 local
+# iterations on crops, then 600 on the whole frame (3.5x a crop iteration's cost), from 5e-4 again (at the crops'
+# floor honeycomb_melting's melt lagged), the mean-colour term on both (the quick preset before its teacher: README,
+# "Quality figures"). The learning-rate floor stays at 1e-4: 2.5e-4 (the RGB quick preset's) lowered Gram on five of
+# the six dataset runs but gave the bundled copper exemplar, the demo's, a pixel grid and time order 0.74.
 _SVBRDF_SMALL = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
@@ -454,8 +451,8 @@ _SVBRDF_SMALL = dataclasses.replace(
 )
 
 # long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
-# first frame and a third network level, so the receptive field keeps its size relative to the texture; coarse to
-# fine as the quick preset, its last 600 local iterations on the whole 128^2 frame (3.4x a crop iteration's cost).
+# first frame and a third network level, so the receptive field keeps its size relative to the texture; trained on
+# the frames, coarse to fine as above, its last 600 local iterations on the whole 128^2 frame (3.4x a crop iteration's cost).
 # About an hour on 2 cores (README, "Quality figures").
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_SMALL,
@@ -483,6 +480,12 @@ _SVBRDF_DIRECT = dataclasses.replace(
     checkpoint_every=200,
 )
 
+# quick: the ODE distilled from the zeroth-order model (ode.distil). The teacher is the `direct` preset's run (5-6
+# minutes), then 5,500 Alg. 1 iterations (R = 11: t_S and one time in each tenth of [t_S, t_E] per noise) regress the
+# ODE's maps and height onto the teacher's states, at 1e-3 and halving on plateaus. Trained on the frames (the phases
+# above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its melted honey a near-mirror whose
+# glints hold all of its blue, where the direct map finds a rough specular and a diffuse that render it; the
+# regression on the maps gives the ODE the teacher's layers (README, "Quality figures"). About 12 minutes in all.
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
     teacher_phases=_SVBRDF_ZEROTH_PHASES,

@@ -415,6 +415,9 @@ def cmd_train(a) -> dict:
         a.kind, a.preset, size=a.size, seed=a.seed, features=a.features, brdf=a.brdf, iters=a.iters, **identity
     )
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None, weights=a.weights)
+    if "teacher" in res:
+        t = res["teacher"]
+        print(f"teacher (zeroth order): {t['iters_done']}/{t['iters_total']} iterations in {t['run']}")
     print(
         f"trained {res['iters_done']}/{res['iters_total']} iterations, final loss {res['final_loss']}, "
         f"features {res['features']}; run in {a.out}"

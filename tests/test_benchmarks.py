@@ -10,7 +10,6 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import relight  # noqa: E402
-import teacher  # noqa: E402
 
 from ndae.export.outdir import MARKER, OutputError  # noqa: E402
 
@@ -73,14 +72,3 @@ def test_relight_refuses_a_users_folder_or_file_of_its_names_and_removes_nothing
         relight.fresh_folders(tmp_path)
     assert target.read_text() == "mine"
     assert (tmp_path / "truth" / "old" / "stale.json").exists()  # checked before anything is removed
-
-
-def test_teacher_times_are_t_start_then_one_time_in_each_stratum():
-    import jax
-
-    for seed in range(3):
-        ts = np.asarray(teacher.stratified_times(jax.random.PRNGKey(seed), 0.0, 10.0, 5))
-        assert ts.shape == (6,) and ts[0] == 0.0
-        assert all(2 * k <= ts[k + 1] < 2 * (k + 1) for k in range(5)), ts  # strata of width 2, increasing
-    a, b = (np.asarray(teacher.stratified_times(jax.random.PRNGKey(s), -2.0, 2.0, 4)) for s in (0, 1))
-    assert a[0] == b[0] == -2.0 and not np.allclose(a[1:], b[1:])  # the draws depend on the key
