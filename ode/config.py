@@ -105,6 +105,10 @@ class TrainConfig:
     t_end: float
     unet: UNetConfig
     phases: tuple[PhaseConfig, ...]
+    # the zeroth-order teacher's schedule (ode.distil): a run with ``distil`` phases first trains the zeroth-order model
+    # of this config on these phases (in the run's ``teacher/`` folder), then regresses the ODE onto its trajectory;
+    # () for a run without one
+    teacher_phases: tuple[PhaseConfig, ...] = ()
     lr: float = 5e-4
     lr_min: float = 1e-4
     plateau_patience: int = 2500
@@ -146,10 +150,6 @@ class TrainConfig:
     # exemplar (renderer.vignette; 4: a thin lens's natural vignetting); 0: paper, none
     supersample: int = 1  # samples per pixel side of those renders over the bilinear maps (renderer.render_footprint);
     # 1: the pixel centre, the paper's
-    # the zeroth-order teacher's schedule (ode.distil): a run with ``distil`` phases first trains the zeroth-order model
-    # of this config on these phases (in the run's ``teacher/`` folder), then regresses the ODE onto its trajectory;
-    # () for a run without one
-    teacher_phases: tuple[PhaseConfig, ...] = ()
     roughness_min: float = 0.0  # the smallest GGX alpha the maps hold (above renderer.ALPHA_MIN): under a flash next
     # to the lens a near-mirror's lobe is seen at a pixel or two only, so a rendered texture barely constrains it;
     # 0: the renderer's own clamp, the paper's
