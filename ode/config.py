@@ -481,7 +481,7 @@ _SVBRDF_DIRECT = dataclasses.replace(
 )
 
 # quick: the ODE distilled from the zeroth-order model (ode.distil). The teacher is the `direct` preset's run (5-6
-# minutes), then 4,400 Alg. 1 iterations (R = 11: t_S and one time in each tenth of [t_S, t_E] per noise) regress the
+# minutes), then 3,850 Alg. 1 iterations (R = 11: t_S and one time in each tenth of [t_S, t_E] per noise) regress the
 # ODE's maps and height onto the teacher's states, at 1e-3 and halving on plateaus. Trained on the frames (the phases
 # above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its melted honey a near-mirror whose
 # glints hold all of its blue, where the direct map finds a rough specular and a diffuse that render it; the
@@ -489,7 +489,7 @@ _SVBRDF_DIRECT = dataclasses.replace(
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
     teacher_phases=_SVBRDF_ZEROTH_PHASES,
-    phases=(PhaseConfig("distil", 4400, 11, lr=1e-3),),
+    phases=(PhaseConfig("distil", 3850, 11, lr=1e-3),),
 )
 
 
