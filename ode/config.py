@@ -485,7 +485,7 @@ _SVBRDF_DIRECT = dataclasses.replace(
 # ODE's maps and height onto the teacher's states, at 1e-3 and halving on plateaus. Trained on the frames (the phases
 # above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its melted honey a near-mirror whose
 # glints hold all of its blue, where the direct map finds a rough specular and a diffuse that render it; the
-# regression on the maps gives the ODE the teacher's layers (README, "Quality figures"). About 12 minutes in all.
+# regression on the maps gives the ODE the teacher's layers (README, "Quality figures"). 13-15 minutes in all.
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
     teacher_phases=_SVBRDF_ZEROTH_PHASES,
