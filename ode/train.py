@@ -309,14 +309,17 @@ class _Loop:
         )
         refresh = supervision.refresh(phase.refresh)
         k = local % refresh
-        _, tkey, lkey = self.keys(i)
-        noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)  # the cycle's, drawn at its start
+        nkey, tkey, lkey = self.keys(i)
         if k == 0:
-            p.z, p.t0 = noise, cfg.t_warmup
+            p.z, p.t0 = variant.noise(nkey, size, cfg.unet.channels), cfg.t_warmup
         t1, j = supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
         tic = time.perf_counter()
         t0 = jnp.float32(p.t0)
-        target = teacher_state(self.teacher, noise, jnp.float32(t1)) if phase.loss == "distil" else self.frames[j]
+        if phase.loss == "distil":  # the teacher's state for the cycle's noise, drawn again from the cycle's first key
+            noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)
+            target = teacher_state(self.teacher, noise, jnp.float32(t1))
+        else:
+            target = self.frames[j]
         model, opt_state, loss, carry, steps, ok = self.step(
             variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey
         )
@@ -461,7 +464,7 @@ def _teacher(
     )
     if done["iters_done"] < done["iters_total"]:
         return None, done
-    tcfg, _ = load_config(folder)
-    variant = make_variant(tcfg, None)
-    _, state = load_checkpoint(folder / CHECKPOINT, state_template(variant, tcfg, make_optimizer(tcfg.lr), tcfg.iters))
-    return Teacher(state["model"], variant.shown_channels(tcfg)), done
+    from .sample import load_run  # sample imports this module
+
+    trained = load_run(folder)
+    return Teacher(trained.model, trained.variant.shown_channels(trained.config)), done
