@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import COPPER, tiny_svbrdf_config
+from conftest import COPPER, RUSTING_STEEL, tiny_rgb_config, tiny_svbrdf_config
 
 from ndae.ode.checkpoint import load_config
 from ndae.ode.config import LOSS_WEIGHTS, ConfigError, PhaseConfig, preset
@@ -146,3 +146,31 @@ def test_distil_targets_are_the_teachers_states_for_the_cycles_noise(distilled):
         return float(np.mean(np.square(np.asarray(zs[..., :shown]) - np.asarray(wanted))))
 
     assert gap(run.model) < 0.8 * gap(start)
+
+
+def test_frames_after_distillation_start_afresh_and_resume_exactly(tmp_path):
+    """The RGB long preset's shape on a tiny run: a teacher, a regression onto it, then the frames' loss from a
+    fresh Adam state at its own learning rate; a run stopped at that boundary resumes into the same run."""
+    cfg = tiny_rgb_config(
+        teacher_phases=(PhaseConfig("global", 4, 1, lr=1e-2),),
+        phases=(PhaseConfig("distil", 6, 3, lr=1e-2), PhaseConfig("global", 6, 3, fresh_optimizer=True, lr=2e-3)),
+        warmup="seeded",
+        eval_every=3,
+        checkpoint_every=3,
+    )
+    cfg.check()
+    straight = train(RUSTING_STEEL, tmp_path / "straight", cfg, progress=False)
+    assert train(RUSTING_STEEL, tmp_path / "resumed", cfg, progress=False, stop_after=6)["iters_done"] == 6
+    resumed = train(RUSTING_STEEL, tmp_path / "resumed", cfg, progress=False, resume=True)
+    assert straight["iters_done"] == resumed["iters_done"] == 12 and straight["final_loss"] == resumed["final_loss"]
+    for name in ("checkpoint.ndae", f"{TEACHER}/checkpoint.ndae"):
+        assert (tmp_path / "straight" / name).read_bytes() == (tmp_path / "resumed" / name).read_bytes(), name
+    logs = [
+        [json.loads(line) for line in (tmp_path / r / "log.jsonl").read_text().splitlines()]
+        for r in ("straight", "resumed")
+    ]
+    assert logs[0] == [dict(r, seconds=s["seconds"]) for r, s in zip(logs[1], logs[0])]
+    log = logs[0]
+    assert [r["phase"] for r in log] == ["distil"] * 6 + ["global"] * 6
+    assert log[5]["lr"] == 1e-2 and log[6]["lr"] == 2e-3  # the frames' phase starts at its own rate
+    assert {r["iter"] for r in log if "eval_loss" in r} == {2, 5, 8, 11}
