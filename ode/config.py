@@ -358,25 +358,20 @@ _RGB_QUICK = dataclasses.replace(
     warmup="direct",
 )
 
-# the zeroth-order model's RGB schedule (the `direct` preset's, and the long preset's teacher): the quick preset's two
-# phases with more iterations, a direct iteration being one network pass
-_RGB_ZEROTH_PHASES = (PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3))
-
 # long: for a CPU left running for half an hour to an hour: the quick recipe at 64^2, twice the resolution, so
-# textures with detail of a few pixels at 32^2 keep it. Its one-pass first frame keeps the noise in the hidden
-# channels (warmup "seeded"): with "direct" at 64^2 the process grew from an almost uniform state into one
-# frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded, the spots appear at random places.
-# The ODE starts from a `direct` teacher at 64^2 (7 minutes): 1,500 distil iterations give it the teacher's
-# trajectory, then 2,500 on the frames (fresh Adam state) its detail back. Distilled alone it regressed to a blur of
-# the teacher's spots (Gram 0.0311, structure 0.76 on rusting_steel); trained on the frames alone, 5,000 iterations,
-# Gram 0.0119 against 0.0103 (README, "Quality figures"). Its plateau schedule halves down to 5e-5: with quick's
-# floor of 2.5e-4 the frame-trained loss stopped falling at iteration 2,250 of 5,000 (Gram 0.0135 against 0.0119).
+# textures with detail of a few pixels at 32^2 keep it, with more iterations in both phases. Its one-pass first
+# frame keeps the noise in the hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew from an
+# almost uniform state into one frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded,
+# the spots appear at random places (README, "Quality figures"). Its plateau schedule halves down to 5e-5: with
+# quick's floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000 (Gram 0.0135 against 0.0119). Started
+# from a `direct` teacher at 64^2 (1,500 distil iterations, then 2,500 on the frames) it was better on one run of
+# three and worse on two (Gram on rusting_steel seeds 0 / 1 0.0119 -> 0.0103, 0.0100 -> 0.0149; melting_honey
+# 0.0067 -> 0.0085): not adopted (README, "Quality figures").
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
     size=64,
-    teacher_phases=_RGB_ZEROTH_PHASES,
-    phases=(PhaseConfig("distil", 1500, 11, lr=1e-3), PhaseConfig("global", 2500, 6, fresh_optimizer=True, lr=1e-3)),
+    phases=(PhaseConfig("global", 500, 1, lr=3e-3), PhaseConfig("global", 4500, 6, lr=1e-3)),
     lr_min=5e-5,
     plateau_patience=300,
     checkpoint_every=50,
@@ -391,7 +386,7 @@ _RGB_DIRECT = dataclasses.replace(
     _RGB_QUICK,
     preset="direct",
     order=0,
-    phases=_RGB_ZEROTH_PHASES,
+    phases=(PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3)),
     checkpoint_every=200,
 )
 

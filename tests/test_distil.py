@@ -149,8 +149,8 @@ def test_distil_targets_are_the_teachers_states_for_the_cycles_noise(distilled):
 
 
 def test_frames_after_distillation_start_afresh_and_resume_exactly(tmp_path):
-    """The RGB long preset's shape on a tiny run: a teacher, a regression onto it, then the frames' loss from a
-    fresh Adam state at its own learning rate; a run stopped at that boundary resumes into the same run."""
+    """A teacher, a regression onto it, then the frames' loss from a fresh Adam state at its own learning rate (the
+    schedule tried for RGB long, README): a run stopped at that boundary resumes into the same run."""
     cfg = tiny_rgb_config(
         teacher_phases=(PhaseConfig("global", 4, 1, lr=1e-2),),
         phases=(PhaseConfig("distil", 6, 3, lr=1e-2), PhaseConfig("global", 6, 3, fresh_optimizer=True, lr=2e-3)),

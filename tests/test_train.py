@@ -258,13 +258,10 @@ def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
     assert long.size == 2 * quick.size and long.crop == 2 * quick.crop
     assert VARIANTS[kind].ode_size(long) % long.unet.multiple == 0
     assert (quick.warmup, long.warmup) == ("direct", "seeded") and long.order == quick.order == 1
-    if kind == "rgb":  # a `direct` teacher at the long size, a regression onto it, then the frames' loss again
-        assert long.teacher_phases == preset("rgb", "direct").phases and not quick.teacher_phases
-        assert [p.loss for p in long.phases] == ["distil", "global"] and long.phases[1].fresh_optimizer
-        assert long.teacher_config().size == long.size
-    else:  # the long ODE trains on the frames, on the schedule of the quick preset's teacher (whole frames last)
-        recipe = quick.teacher_phases
-        assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
-        assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
+    # svBRDF: the long ODE trains on the frames, on the schedule of the quick preset's teacher (whole frames last)
+    recipe = quick.teacher_phases or quick.phases
+    assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
+    assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
+    assert kind == "svbrdf" or long.iters > quick.iters
     same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops")
     assert all(getattr(long, f) == getattr(quick, f) for f in same)
