@@ -103,6 +103,16 @@ def distilled(tmp_path_factory):
     return root, cfg, (straight, first, second, third)
 
 
+def _same_run(straight, resumed) -> list[dict]:
+    """Assert that two run folders hold the same ODE and teacher checkpoints, byte for byte, and the same log up to
+    the iterations' timings; return the straight run's log."""
+    for name in ("checkpoint.ndae", f"{TEACHER}/checkpoint.ndae"):
+        assert (straight / name).read_bytes() == (resumed / name).read_bytes(), name
+    logs = [[json.loads(line) for line in (r / "log.jsonl").read_text().splitlines()] for r in (straight, resumed)]
+    assert logs[0] == [dict(r, seconds=s["seconds"]) for r, s in zip(logs[1], logs[0])]
+    return logs[0]
+
+
 def test_a_distilled_run_trains_its_teacher_first_and_resumes_exactly(distilled):
     root, cfg, (straight, first, second, third) = distilled
     assert first["teacher"]["iters_done"] == 1 and first["iters_done"] == 0  # the ODE waits for its teacher
@@ -110,14 +120,9 @@ def test_a_distilled_run_trains_its_teacher_first_and_resumes_exactly(distilled)
     for run in ("straight", "resumed"):
         teacher_cfg, _ = load_config(root / run / TEACHER)
         assert teacher_cfg.order == 0 and teacher_cfg.phases == cfg.teacher_phases and not teacher_cfg.teacher_phases
-    for name in ("checkpoint.ndae", f"{TEACHER}/checkpoint.ndae"):
-        assert (root / "straight" / name).read_bytes() == (root / "resumed" / name).read_bytes(), name
-    logs = [
-        [json.loads(line) for line in (root / r / "log.jsonl").read_text().splitlines()]
-        for r in ("straight", "resumed")
-    ]
-    assert logs[0] == [dict(r, seconds=s["seconds"]) for r, s in zip(logs[1], logs[0])] and len(logs[0]) == 16
-    assert {r["phase"] for r in logs[0]} == {"distil"} and straight["final_loss"] == third["final_loss"]
+    log = _same_run(root / "straight", root / "resumed")
+    assert len(log) == 16
+    assert {r["phase"] for r in log} == {"distil"} and straight["final_loss"] == third["final_loss"]
 
 
 def test_distil_targets_are_the_teachers_states_for_the_cycles_noise(distilled):
@@ -163,14 +168,7 @@ def test_frames_after_distillation_start_afresh_and_resume_exactly(tmp_path):
     assert train(RUSTING_STEEL, tmp_path / "resumed", cfg, progress=False, stop_after=6)["iters_done"] == 6
     resumed = train(RUSTING_STEEL, tmp_path / "resumed", cfg, progress=False, resume=True)
     assert straight["iters_done"] == resumed["iters_done"] == 12 and straight["final_loss"] == resumed["final_loss"]
-    for name in ("checkpoint.ndae", f"{TEACHER}/checkpoint.ndae"):
-        assert (tmp_path / "straight" / name).read_bytes() == (tmp_path / "resumed" / name).read_bytes(), name
-    logs = [
-        [json.loads(line) for line in (tmp_path / r / "log.jsonl").read_text().splitlines()]
-        for r in ("straight", "resumed")
-    ]
-    assert logs[0] == [dict(r, seconds=s["seconds"]) for r, s in zip(logs[1], logs[0])]
-    log = logs[0]
+    log = _same_run(tmp_path / "straight", tmp_path / "resumed")
     assert [r["phase"] for r in log] == ["distil"] * 6 + ["global"] * 6
     assert log[5]["lr"] == 1e-2 and log[6]["lr"] == 2e-3  # the frames' phase starts at its own rate
     assert {r["iter"] for r in log if "eval_loss" in r} == {2, 5, 8, 11}
