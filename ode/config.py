@@ -409,19 +409,32 @@ _SVBRDF_PAPER = TrainConfig(
     plateau_patience=2500,
 )
 
-# the zeroth-order model's svBRDF schedule (the `direct` preset, and the quick preset's teacher): a short init phase,
-# 4,680 local iterations on 32^2 crops without the mean-colour term, then 600 on the whole frame with it. The init
-# loss (renders of shuffled pixels against shuffled target pixels) is minimised by maps that are the same everywhere,
-# and a direct map can settle there (honeycomb_melting after 1,200 init iterations: one constant frame at every time);
-# 120 give the average look without that. The whole frame alone holds a texture's large shapes and the frame's
-# contrast (watercolor_painting on crops only: its colour path missed, whatever the weights); the colour term on the
-# crops cost honeycomb_melting its structure (0.96 -> 0.68), on whole frames only it brings the mean colour onto the
-# exemplar's path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 -> 0.18 on honeycomb_melting) and keeps the
-# crops' texture (README, "The direct preset").
-_SVBRDF_ZEROTH_PHASES = (
+# the zeroth-order model's svBRDF schedule (the quick preset's teacher): a short init phase, 4,680 local iterations on
+# 32^2 crops without the mean-colour term, then 600 on the whole frame with it. The init loss (renders of shuffled
+# pixels against shuffled target pixels) is minimised by maps that are the same everywhere, and a direct map can
+# settle there (honeycomb_melting after 1,200 init iterations: one constant frame at every time); 120 give the
+# average look without that. The whole frame alone holds a texture's large shapes and the frame's contrast
+# (watercolor_painting on crops only: its colour path missed, whatever the weights); the colour term on the crops cost
+# honeycomb_melting its structure (0.96 -> 0.68), on whole frames only it brings the mean colour onto the exemplar's
+# path (colour path 1.08 -> 0.16 on watercolor_painting, 0.55 -> 0.18 on honeycomb_melting) and keeps the crops'
+# texture (README, "The direct preset").
+_SVBRDF_TEACHER_PHASES = (
     PhaseConfig("init", 120, 1, lr=2e-3, colour_weight=0.0),
     PhaseConfig("local", 4680, 6, fresh_optimizer=True, lr=5e-4, colour_weight=0.0),
     PhaseConfig("local", 600, 6, crop=64, crops=1, lr=5e-4, colour_weight=1.0),
+)
+
+# the `direct` preset's: the same with a longer whole-frame phase (3,480 crop iterations, then 1,200 whole-frame
+# ones). A frame holds more variance than its crops (the layout around the texture: the flash's streak, bands of
+# patina), and the model learns it on the whole frame only: on the six dataset runs (three exemplars, two seeds) Gram
+# 0.0092 -> 0.0068 on average (copper_patinating 0.0150 -> 0.0078, honeycomb_melting seed 1 0.0098 -> 0.0033; higher
+# on both watercolor_painting seeds, 0.0066 -> 0.0078, 0.0085 -> 0.0099), the colour path lower on five of six, in
+# 236-325 s instead of 277-350 s. Only the whole frame (4,400 iterations) lost the time order (0.76 on copper).
+# Not yet tried as the quick preset's teacher (its distillation was measured with the schedule above).
+_SVBRDF_DIRECT_PHASES = (
+    _SVBRDF_TEACHER_PHASES[0],
+    dataclasses.replace(_SVBRDF_TEACHER_PHASES[1], iters=3480),
+    dataclasses.replace(_SVBRDF_TEACHER_PHASES[2], iters=1200),
 )
 
 # the svBRDF settings sized for 2 CPU cores (the quick, direct and long presets'): 64^2 frames, 32^2 crops, 4 crops or
@@ -473,25 +486,26 @@ _SVBRDF_LONG = dataclasses.replace(
     warmup="seeded",
 )
 
-# direct: the zeroth-order model on the quick recipe, coarse to fine with more iterations (_SVBRDF_ZEROTH_PHASES).
+# direct: the zeroth-order model on the quick recipe, coarse to fine with more iterations (_SVBRDF_DIRECT_PHASES).
 _SVBRDF_DIRECT = dataclasses.replace(
     _SVBRDF_SMALL,
     preset="direct",
     order=0,
-    phases=_SVBRDF_ZEROTH_PHASES,
+    phases=_SVBRDF_DIRECT_PHASES,
     colour_weight=0.0,
     checkpoint_every=200,
 )
 
-# quick: the ODE distilled from the zeroth-order model (ode.distil). The teacher is the `direct` preset's run (5-6
-# minutes), then 3,850 Alg. 1 iterations (R = 11: t_S and one time in each tenth of [t_S, t_E] per noise) regress the
-# ODE's maps and height onto the teacher's states, at 1e-3 and halving on plateaus. Trained on the frames (the phases
-# above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its melted honey a near-mirror whose
-# glints hold all of its blue, where the direct map finds a rough specular and a diffuse that render it; the
-# regression on the maps gives the ODE the teacher's layers (README, "Quality figures"). 13-15 minutes in all.
+# quick: the ODE distilled from the zeroth-order model (ode.distil). The teacher is a zeroth-order run on these settings
+# with _SVBRDF_TEACHER_PHASES (5-6 minutes), then 3,850 Alg. 1 iterations (R = 11: t_S and one time in each tenth of
+# [t_S, t_E] per noise) regress the ODE's maps and height onto the teacher's states, at 1e-3 and halving on plateaus.
+# Trained on the frames (the phases above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its
+# melted honey a near-mirror whose glints hold all of its blue, where the direct map finds a rough specular and a
+# diffuse that render it; the regression on the maps gives the ODE the teacher's layers (README, "Quality figures").
+# 13-15 minutes in all.
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
-    teacher_phases=_SVBRDF_ZEROTH_PHASES,
+    teacher_phases=_SVBRDF_TEACHER_PHASES,
     phases=(PhaseConfig("distil", 3850, 11, lr=1e-3),),
 )
 

@@ -89,13 +89,16 @@ def test_direct_preset_is_the_zeroth_order_model_and_resumes_as_one(spots_gif, t
     from ndae.ode.config import configured
 
     rgb, svbrdf = configured("rgb", "direct"), configured("svbrdf", "direct")
-    assert rgb.order == svbrdf.order == 0 and rgb.iters == svbrdf.iters == 5400
+    assert rgb.order == svbrdf.order == 0 and rgb.iters == 5400 and svbrdf.iters == 4800
     # a short init phase, then crops without the mean-colour term and whole frames with it
     assert [(p.loss, p.iters, p.crop, p.colour_weight) for p in svbrdf.phases] == [
         ("init", 120, 0, 0.0),
-        ("local", 4680, 0, 0.0),
-        ("local", 600, 64, 1.0),
+        ("local", 3480, 0, 0.0),
+        ("local", 1200, 64, 1.0),
     ]
+    # the quick preset's teacher keeps the schedule its distillation was measured with
+    teacher = configured("svbrdf", "quick").teacher_config()
+    assert teacher.order == 0 and [p.iters for p in teacher.phases] == [120, 4680, 600]
     assert svbrdf.colour_weight == 0 and svbrdf.crop == 32
     assert configured("rgb", "direct", order=1).order == 1 and configured("rgb", "quick").order == 1
     run = tmp_path / "run"
