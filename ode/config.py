@@ -430,7 +430,8 @@ _SVBRDF_TEACHER_PHASES = (
 # 0.0092 -> 0.0068 on average (copper_patinating 0.0150 -> 0.0078, honeycomb_melting seed 1 0.0098 -> 0.0033; higher
 # on both watercolor_painting seeds, 0.0066 -> 0.0078, 0.0085 -> 0.0099), the colour path lower on five of six, in
 # 236-325 s instead of 277-350 s. Only the whole frame (4,400 iterations) lost the time order (0.76 on copper).
-# Not yet tried as the quick preset's teacher (its distillation was measured with the schedule above).
+# As the quick preset's teacher it made the distilled ODE better on copper (Gram 0.0204 -> 0.0143) and cost
+# honeycomb_melting its time order (0.93 -> 0.84), so the teacher keeps the schedule above.
 _SVBRDF_DIRECT_PHASES = (
     _SVBRDF_TEACHER_PHASES[0],
     dataclasses.replace(_SVBRDF_TEACHER_PHASES[1], iters=3480),
