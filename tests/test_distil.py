@@ -35,11 +35,17 @@ def test_the_distil_loss_compares_the_channels_with_a_meaning_only():
 
 
 def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
-    """The teacher of the svBRDF quick preset is the `direct` preset's run: every setting that changes what is
-    trained is the same, phase by phase (only the name and the checkpoint interval differ)."""
+    """The teacher of the svBRDF quick preset is a `direct` preset's run with a shorter whole-frame phase: every
+    setting that changes what is trained is the same, phase by phase, but the phases' lengths (and the name and the
+    checkpoint interval)."""
     teacher, direct = preset("svbrdf", "quick").teacher_config(), preset("svbrdf", "direct")
-    assert teacher.order == 0 and not teacher.teacher_phases and teacher.phases == direct.phases
-    ignored = {"preset", "checkpoint_every", *LOSS_WEIGHTS}
+    assert teacher.order == 0 and not teacher.teacher_phases
+    assert [p.iters for p in teacher.phases] == [120, 4680, 600]
+    assert [p.iters for p in direct.phases] == [120, 3480, 1200]
+    assert [dataclasses.replace(p, iters=0) for p in teacher.phases] == [
+        dataclasses.replace(p, iters=0) for p in direct.phases
+    ]
+    ignored = {"preset", "checkpoint_every", "phases", *LOSS_WEIGHTS}
     for f in dataclasses.fields(teacher):
         if f.name not in ignored:
             assert getattr(teacher, f.name) == getattr(direct, f.name), f.name
