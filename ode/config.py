@@ -424,13 +424,14 @@ _SVBRDF_TEACHER_PHASES = (
     PhaseConfig("local", 600, 6, crop=64, crops=1, lr=5e-4, colour_weight=1.0),
 )
 
-# the `direct` preset's: the same with a longer whole-frame phase (3,480 crop iterations, then 1,200 whole-frame
-# ones). A frame holds more variance than its crops (the layout around the texture: the flash's streak, bands of
-# patina), and the model learns it on the whole frame only: on the six dataset runs (three exemplars, two seeds) Gram
-# 0.0092 -> 0.0068 on average (copper_patinating 0.0150 -> 0.0078, honeycomb_melting seed 1 0.0098 -> 0.0033; higher
-# on both watercolor_painting seeds, 0.0066 -> 0.0078, 0.0085 -> 0.0099), the colour path lower on five of six, in
-# 236-325 s instead of 277-350 s. Only the whole frame (4,400 iterations) lost the time order (0.76 on copper).
-# As the quick preset's teacher it made the distilled ODE better on copper (Gram 0.0204 -> 0.0143) and cost
+# the `direct` preset's: the same with a longer whole-frame phase (3,480 crop iterations, then 1,200 whole-frame ones).
+# Only a whole frame shows the layout the texture sits in (the flash's streak, a band of patina), which copper keeps
+# filling in late in its process: with 600 the direct map's last frame was closest to the exemplar's at 0.63 of the
+# time, with 1,200 at 0.84 (README, "Where the svBRDF gap is"). On the six dataset runs (three exemplars, two seeds)
+# Gram 0.0092 -> 0.0068 on average (copper_patinating 0.0150 -> 0.0078, honeycomb_melting seed 1 0.0098 -> 0.0033;
+# higher on both watercolor_painting seeds, 0.0066 -> 0.0078, 0.0085 -> 0.0099), the colour path lower on five of six,
+# in 236-325 s instead of 277-350 s. Only the whole frame (4,400 iterations) lost the time order (0.76 on copper). As
+# the quick preset's teacher it made the distilled ODE better on copper (Gram 0.0204 -> 0.0143) and cost
 # honeycomb_melting its time order (0.93 -> 0.84), so the teacher keeps the schedule above.
 _SVBRDF_DIRECT_PHASES = (
     _SVBRDF_TEACHER_PHASES[0],

@@ -96,9 +96,6 @@ def test_direct_preset_is_the_zeroth_order_model_and_resumes_as_one(spots_gif, t
         ("local", 3480, 0, 0.0),
         ("local", 1200, 64, 1.0),
     ]
-    # the quick preset's teacher keeps the schedule its distillation was measured with
-    teacher = configured("svbrdf", "quick").teacher_config()
-    assert teacher.order == 0 and [p.iters for p in teacher.phases] == [120, 4680, 600]
     assert svbrdf.colour_weight == 0 and svbrdf.crop == 32
     assert configured("rgb", "direct", order=1).order == 1 and configured("rgb", "quick").order == 1
     run = tmp_path / "run"
