@@ -40,7 +40,7 @@ def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
     checkpoint interval)."""
     teacher, direct = preset("svbrdf", "quick").teacher_config(), preset("svbrdf", "direct")
     assert teacher.order == 0 and not teacher.teacher_phases
-    assert [p.iters for p in teacher.phases] == [120, 4680, 600]  # the direct preset's: test_supplement
+    assert [p.iters for p in teacher.phases] == [120, 4680, 600]  # (the direct preset's lengths: test_supplement)
     assert [dataclasses.replace(p, iters=0) for p in teacher.phases] == [
         dataclasses.replace(p, iters=0) for p in direct.phases
     ]
