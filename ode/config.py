@@ -80,6 +80,9 @@ class PhaseConfig:
     refresh: int = 6  # R; R = 1 supervises only t_S (a warm-up-only phase)
     fresh_optimizer: bool = False  # start the phase with a new optimiser state
     lr: float | None = None  # the phase starts at this learning rate (None: carry on with the schedule)
+    # > 0: the learning rate follows a cosine from the phase's ``lr`` down to ``lr_min`` over this many iterations
+    # (the floor after them, so extending a run does not raise it again) instead of halving on plateaus
+    decay: int = 0
     # svBRDF: this phase's crop size and crops per iteration (0: the config's ``crop`` / ``crops``), so crops can
     # grow from phase to phase (coarse to fine)
     crop: int = 0
@@ -270,6 +273,9 @@ class TrainConfig:
             raise ConfigError(
                 f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}"
             )
+        for i, p in enumerate(self.phases):
+            if p.decay < 0 or (p.decay and p.lr is None):
+                raise ConfigError(f"field 'phases[{i}].decay' must be 0, or positive with the phase's own 'lr'")
         if any(p.crop < 0 or p.crops < 0 for p in self.phases):
             raise ConfigError("a phase's 'crop' and 'crops' must be positive, or 0 for the config's")
         for p in self.phases:
@@ -304,7 +310,7 @@ def _scaled(phases: tuple[PhaseConfig, ...], iters: int) -> tuple[PhaseConfig, .
     for i, p in enumerate(phases):
         after = len(phases) - 1 - i  # phases still to come, each keeps at least one iteration
         n = left if not after else min(max(1, round(p.iters * iters / total)), left - after)
-        scaled.append(dataclasses.replace(p, iters=n))
+        scaled.append(dataclasses.replace(p, iters=n, decay=p.decay and max(1, round(p.decay * n / p.iters))))
         left -= n
     return tuple(scaled)
 

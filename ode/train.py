@@ -4,7 +4,8 @@ Iteration i of a phase with refresh rate R: k = i mod R. k = 0: fresh noise at t
 with the first frame. k = 1..R-1: continue from the last state (no gradient through the past) to a time drawn from
 the k-th of R-1 equal strata of [t_S, t_E] (``supervision``; ``dynamics`` says what "integrate" and "the last state"
 are for the model's order). One optimiser step per iteration: per-leaf unit-norm gradients, then
-Adam; the learning rate halves on plateaus of a periodic inference loss, down to a floor.
+Adam; the learning rate halves on plateaus of a periodic inference loss, down to a floor, or, in a phase with a
+``decay``, follows a cosine down to that floor.
 
 Randomness of iteration i comes from ``fold_in(key(seed), i)``, and the checkpoint holds the whole state
 (parameters, optimiser, online ODE state, schedule), so a resumed run reproduces an uninterrupted one exactly.
@@ -107,6 +108,14 @@ class Plateau:
             self.best_iter = it
             return True
         return False
+
+
+def cosine_lr(start: float, floor: float, local: int, decay: int) -> float:
+    """The learning rate of a phase's iteration ``local`` on a cosine from ``start`` to ``floor`` over ``decay``
+    iterations, ``floor`` after them: a function of the iteration alone, so it is not moved by the inference loss's
+    noise (which the plateau schedule halves on) and a resumed run has it exactly."""
+    u = min(local, decay) / decay
+    return floor + (start - floor) * 0.5 * (1 + math.cos(math.pi * u))
 
 
 def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamics: Dynamics) -> Callable:
@@ -302,6 +311,9 @@ class _Loop:
         """One step of Alg. 1 on ``p``; returns the log record."""
         phase, idx, local = self.enter_phase(p, i)
         cfg, variant = self.phase_cfgs[idx], self.variants[idx]
+        if phase.decay:
+            p.plateau.lr = cosine_lr(phase.lr, cfg.lr_min, local, phase.decay)
+            p.set_lr()
         size = variant.ode_size(cfg)
         # a teacher has a state at every time, so distil phases are supervised at dense times even on key frames
         supervision = (
@@ -344,7 +356,7 @@ class _Loop:
         p.model, p.opt_state, p.z, p.t0 = model, opt_state, carry, t1
         if (i + 1) % cfg.eval_every == 0 or i + 1 == cfg.iters:
             rec["eval_loss"], images, rec["eval_steps"] = self.inference(variant, phase.loss, p.model, size)
-            if p.plateau.update(rec["eval_loss"], i + 1, cfg.plateau_patience, cfg.lr_min):
+            if not phase.decay and p.plateau.update(rec["eval_loss"], i + 1, cfg.plateau_patience, cfg.lr_min):
                 p.set_lr()
             _preview(images, self.run / "previews" / f"iter_{i + 1:06d}.png")
         return rec

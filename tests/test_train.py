@@ -18,7 +18,7 @@ from ndae.ode.projection import VARIANTS, RGBVariant
 from ndae.ode.sample import load_run
 from ndae.ode.solve import StiffODEError
 from ndae.ode.supervision import Supervision
-from ndae.ode.train import NaNLossError, Plateau, train
+from ndae.ode.train import NaNLossError, Plateau, cosine_lr, train
 
 
 def _params(run):
@@ -63,6 +63,48 @@ def test_plateau_halves_with_floor():
     assert not p.update(0.5, 400, 200, 1e-4)  # improvement resets
     assert p.update(0.6, 600, 200, 1e-4) and p.lr == pytest.approx(1e-4)
     assert not p.update(0.6, 900, 200, 1e-4) and p.lr == pytest.approx(1e-4)  # floor
+
+
+def test_cosine_decay_from_the_phase_rate_to_the_floor():
+    assert cosine_lr(1e-3, 5e-5, 0, 400) == pytest.approx(1e-3)
+    assert cosine_lr(1e-3, 5e-5, 200, 400) == pytest.approx(5.25e-4)  # half way: the mean of the two
+    assert cosine_lr(1e-3, 5e-5, 100, 400) == pytest.approx(5e-5 + 9.5e-4 * (1 + 2**-0.5) / 2)
+    assert cosine_lr(1e-3, 5e-5, 400, 400) == cosine_lr(1e-3, 5e-5, 900, 400) == pytest.approx(5e-5)
+
+
+def test_decay_phase_follows_its_cosine_and_resumes_exactly(spots_gif, tmp_path, tiny_config):
+    """A phase with ``decay`` sets the rate of every iteration from its cosine, from the phase's own rate (not the
+    one the phase before it ended on), and a run stopped in the decay resumes on the same rates and losses."""
+    cfg = dataclasses.replace(
+        tiny_config,
+        phases=(PhaseConfig("global", 3, 1, lr=2e-3), PhaseConfig("global", 6, 3, lr=1e-3, decay=4)),
+        eval_every=2,
+        checkpoint_every=2,
+        lr_min=1e-4,
+    )
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    train(spots_gif, straight, cfg, progress=False)
+    train(spots_gif, split, cfg, progress=False, stop_after=6)
+    train(spots_gif, split, cfg, progress=False, resume=True)
+    log = [json.loads(line) for line in (straight / "log.jsonl").read_text().splitlines()]
+    decayed = [cosine_lr(1e-3, 1e-4, k, 4) for k in range(6)]
+    assert [r["lr"] for r in log[3:]] == pytest.approx(decayed) and decayed[-2:] == [1e-4, 1e-4]
+    assert [r["lr"] for r in log[:3]] == [2e-3] * 3
+    resumed = [json.loads(line) for line in (split / "log.jsonl").read_text().splitlines()]
+    assert [(r["lr"], r["loss"]) for r in resumed] == [(r["lr"], r["loss"]) for r in log]
+    for a, b in zip(_params(straight), _params(split)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_decay_needs_the_phase_rate_and_scales_with_the_phase():
+    from ndae.ode.config import ConfigError, preset
+
+    base = preset("rgb", "quick")
+    with pytest.raises(ConfigError, match=r"phases\[1\]\.decay"):
+        dataclasses.replace(base, phases=(base.phases[0], PhaseConfig("global", 10, 6, decay=10))).check()
+    cfg = dataclasses.replace(base, phases=(base.phases[0], dataclasses.replace(base.phases[1], decay=3200)))
+    assert [p.decay for p in cfg.with_iters(1800).phases] == [0, 1600]
+    assert cfg.extended_to(cfg.iters + 500).phases[1].decay == 3200  # the iterations past it stay at the floor
 
 
 def test_resume_reproduces_uninterrupted_run(spots_gif, tmp_path, tiny_config):
