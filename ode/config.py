@@ -372,7 +372,9 @@ _RGB_QUICK = dataclasses.replace(
 # quick's floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000 (Gram 0.0135 against 0.0119). Started
 # from a `direct` teacher at 64^2 (1,500 distil iterations, then 2,500 on the frames) it was better on one run of
 # three and worse on two (Gram on rusting_steel seeds 0 / 1 0.0119 -> 0.0103, 0.0100 -> 0.0149; melting_honey
-# 0.0067 -> 0.0085): not adopted (README, "Quality figures").
+# 0.0067 -> 0.0085): not adopted (README, "Quality figures"). A cosine rate over the Alg. 1 phase (``decay=4500``)
+# instead of the plateau schedule: better on one run of three (Gram 0.0126 -> 0.0117 on rusting_steel seed 0,
+# melting_honey 0.0067 -> 0.0103), not adopted either.
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
