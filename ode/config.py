@@ -259,6 +259,8 @@ class TrainConfig:
             for name in LOSS_WEIGHTS:
                 if (w := getattr(p, name)) is not None and w < 0:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
+            if p.decay < 0 or (p.decay and p.lr is None):
+                raise ConfigError(f"field 'phases[{i}].decay' must be 0, or positive with the phase's own 'lr'")
         if not 0 <= self.roughness_min < 1:
             raise ConfigError(f"field 'roughness_min' must be in [0, 1), got {self.roughness_min!r}")
         if self.order not in (0, 1):
@@ -273,9 +275,6 @@ class TrainConfig:
             raise ConfigError(
                 f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}"
             )
-        for i, p in enumerate(self.phases):
-            if p.decay < 0 or (p.decay and p.lr is None):
-                raise ConfigError(f"field 'phases[{i}].decay' must be 0, or positive with the phase's own 'lr'")
         if any(p.crop < 0 or p.crops < 0 for p in self.phases):
             raise ConfigError("a phase's 'crop' and 'crops' must be positive, or 0 for the config's")
         for p in self.phases:
