@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ndae.metrics import non_straightness, realism  # noqa: E402
+from ndae.metrics import by_time, non_straightness, realism  # noqa: E402
 from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
 from ndae.metrics.figures import figures  # noqa: E402
 from ndae.ode.config import TrainConfig, preset, with_brdf  # noqa: E402
@@ -53,6 +53,7 @@ def scores(features, frames: np.ndarray, exemplar: np.ndarray) -> dict:
         **figures(frames, exemplar).to_dict(),
         "gram": r["gram"],
         "swd": r["swd"],
+        "gram_by_time": by_time(r["gram_per_frame"]),
         "non_straightness": non_straightness(features, frames),
     }
 

@@ -47,6 +47,16 @@ def realism(
     return {"gram": float(g.mean()), "swd": float(s.mean()), "gram_per_frame": g.tolist(), "swd_per_frame": s.tolist()}
 
 
+def by_time(per_frame: Float[np.ndarray, " n"] | list[float], parts: int = 10) -> list[float]:
+    """A per-frame score's means over ``parts`` consecutive stretches of the frames (as equal as the count allows;
+    one per frame when there are fewer): where in the process a sequence departs from its exemplar, which a mean
+    over all frames hides."""
+    v = np.asarray(per_frame, np.float64)
+    if v.ndim != 1 or not len(v):
+        raise ValueError(f"expected a non-empty list of per-frame scores, got shape {v.shape}")
+    return [float(c.mean()) for c in np.array_split(v, min(parts, len(v)))]
+
+
 def feature_trajectory(features, frames: Float[np.ndarray, "n h w 3"]) -> np.ndarray:
     """(N, D) feature vectors of the frames (layers weighted equally)."""
 

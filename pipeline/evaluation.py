@@ -137,7 +137,7 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
     under novel flashes against the ground truth in ``relit_gt``; the metrics JSON as a dict."""
     from functools import cache
 
-    from ndae.metrics import non_straightness, realism
+    from ndae.metrics import by_time, non_straightness, realism
     from ndae.metrics.figures import DESCRIPTIONS, figures
     from ndae.ode.exemplar import MAX_FRAMES, load_exemplar
     from ndae.ode.features import WeightsSource, load_features
@@ -171,6 +171,7 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
             "frames": len(frames),
             "gram": r["gram"],
             "swd": r["swd"],
+            "gram_by_time": by_time(r["gram_per_frame"]),
             "non_straightness": non_straightness(features, frames),
             **figures(frames, ex.frames, seed=seed).to_dict(),
         }
@@ -213,6 +214,7 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
         "metrics": {
             "gram": "mean Gram-matrix distance to the exemplar frame at the same time",
             "swd": "mean sliced Wasserstein distance, same pairing",
+            "gram_by_time": "Gram over each tenth of the frames in time order (where a run departs from the exemplar)",
             "non_straightness": "mean angle (rad) between successive feature-trajectory steps",
             **DESCRIPTIONS,
         },
@@ -282,3 +284,11 @@ def _print_table(result: dict) -> None:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths)))
         if i == 0:
             print("  ".join("-" * w for w in widths))
+    for r in result["rows"]:
+        if "gram_by_time" in r:
+            parts = r["gram_by_time"]
+            worst = int(np.argmax(parts))
+            print(
+                f"Gram over time, {Path(r['run']).name} ({len(parts)} equal parts of the frames, first to last): "
+                f"{' '.join(f'{v:.4f}' for v in parts)} (highest: part {worst + 1})"
+            )

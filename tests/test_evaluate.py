@@ -10,7 +10,7 @@ import pytest
 from conftest import RUSTING_STEEL
 from PIL import Image
 
-from ndae.metrics import non_straightness, realism
+from ndae.metrics import by_time, non_straightness, realism
 from ndae.ode.host import cpu_name
 from ndae.pipeline.cli import main
 
@@ -30,6 +30,14 @@ def test_non_straightness_closed_forms():
     assert non_straightness(identity, walk) == pytest.approx(2 * np.pi / 3, abs=0.1)  # iid frames: steps anti-correlate
     with pytest.raises(ValueError, match="at least 3"):
         non_straightness(identity, line[:2])
+
+
+def test_by_time_closed_forms():
+    assert by_time([1.0, 2.0, 3.0, 4.0, 5.0], parts=2) == [2.0, 4.5]  # consecutive stretches, the first one longer
+    assert by_time([0.5, 0.25]) == [0.5, 0.25]  # fewer frames than parts: one part per frame
+    assert by_time(np.arange(30.0)) == pytest.approx([3 * k + 1.0 for k in range(10)])
+    with pytest.raises(ValueError, match="non-empty list of per-frame scores"):
+        by_time([])
 
 
 def test_realism_is_zero_for_identical_frames():
@@ -92,7 +100,14 @@ def test_evaluate_penalises_a_sequence_shuffled_in_time(tmp_path, capsys):
     assert ordered["first_frame_passes"] and ordered["colour_path"] < 0.2 and shuffled["colour_path"] > 0.5
     assert m["metrics"]["structure"].startswith("fraction of frames")
     assert exemplar["method"] == "exemplar" and exemplar["non_straightness"] > 0
+    # over time: ten parts of three frames each, whose mean is the run's Gram; the ordered frames are the exemplar's
+    assert len(shuffled["gram_by_time"]) == 10 and np.mean(shuffled["gram_by_time"]) == pytest.approx(shuffled["gram"])
+    assert max(ordered["gram_by_time"]) < 1e-6 < min(shuffled["gram_by_time"])
     table = capsys.readouterr().out
+    worst = int(np.argmax(shuffled["gram_by_time"])) + 1
+    line = next(x for x in table.splitlines() if x.startswith("Gram over time, shuffled "))
+    assert line.startswith("Gram over time, shuffled (10 equal parts of the frames, first to last): ")
+    assert line.endswith(f"(highest: part {worst})")
     assert "non-straight." in table and "order" in table and "exemplar" in table and table.count("frame-wise") == 2
 
 
