@@ -214,7 +214,7 @@ def evaluate_runs(runs, exemplar, *, relit_gt=None, features: str = "auto", seed
         "metrics": {
             "gram": "mean Gram-matrix distance to the exemplar frame at the same time",
             "swd": "mean sliced Wasserstein distance, same pairing",
-            "gram_by_time": "Gram over each tenth of the frames in time order (where a run departs from the exemplar)",
+            "gram_by_time": "Gram over ten consecutive parts of the frames, first to last (fewer for fewer frames)",
             "non_straightness": "mean angle (rad) between successive feature-trajectory steps",
             **DESCRIPTIONS,
         },
