@@ -12,6 +12,7 @@ import types
 import typing
 from typing import Any
 
+from .layers import TIME_ENCODINGS
 from .unet import UNetConfig
 
 
@@ -204,9 +205,12 @@ class TrainConfig:
             "fallback_features": ("random", "pca"),
             "warmup": ("solve", "euler", "direct", "seeded"),
         }
+        values = {name: getattr(self, name) for name in choices}
+        choices["unet.time_encoding"] = tuple(TIME_ENCODINGS)
+        values["unet.time_encoding"] = self.unet.time_encoding
         for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+            if values[name] not in allowed:
+                raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {values[name]!r}")
         losses = VARIANTS[self.kind].phases
         if not self.phases or any(p.loss not in losses for p in self.phases):
             raise ConfigError(f"field 'phases' must list at least one phase, each with a loss of {', '.join(losses)}")

@@ -148,8 +148,27 @@ def upsample2(x: Float[Array, "h w c"]) -> Float[Array, "2*h 2*w c"]:
 
 
 def sinusoidal_embedding(t: Float[Array, ""], dim: int) -> Float[Array, " dim"]:
-    """Transformer/NeRF-style sinusoidal encoding of a scalar time."""
+    """The Transformer's sinusoidal encoding of a scalar time: frequencies 10000^(-k/(dim/2-1)) radians per unit.
+
+    Over a few time units only its two or three highest frequencies vary; the rest are nearly constant."""
     half = dim // 2
     freqs = jnp.exp(-math.log(10000.0) * jnp.arange(half) / max(half - 1, 1))
     angles = t * freqs
     return jnp.concatenate([jnp.sin(angles), jnp.cos(angles)])
+
+
+OCTAVE_PERIODS = (16.0, 1.0)  # the longest and shortest period of :func:`octave_embedding`, in time units
+
+
+def octave_embedding(t: Float[Array, ""], dim: int) -> Float[Array, " dim"]:
+    """NeRF-style encoding of a scalar time: sin / cos(2^e pi t) for dim/2 exponents e evenly spaced so that the
+    periods run from 16 time units (longer than any [t_I, t_E], so the code is unique) down to 1 (the scale of a
+    time-lapse's fastest change), every frequency moving over the process."""
+    half = dim // 2
+    longest, shortest = OCTAVE_PERIODS
+    exponents = jnp.linspace(math.log2(2.0 / longest), math.log2(2.0 / shortest), half)
+    angles = t * math.pi * 2.0**exponents
+    return jnp.concatenate([jnp.sin(angles), jnp.cos(angles)])
+
+
+TIME_ENCODINGS = {"transformer": sinusoidal_embedding, "octaves": octave_embedding}

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .layers import Conv, GroupNorm, Linear, downsample2, num_groups, sinusoidal_embedding, upsample2
+from .layers import TIME_ENCODINGS, Conv, GroupNorm, Linear, downsample2, num_groups, upsample2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,6 +23,8 @@ class UNetConfig:
     attention: bool = True
     heads: int = 4
     head_dim: int = 8
+    time_encoding: str = "transformer"  # how t enters the time MLP (layers.TIME_ENCODINGS); "octaves" varies
+    # every frequency over [t_I, t_E], "transformer" (the default, what older runs were trained with) two of them
 
     @property
     def multiple(self) -> int:
@@ -130,7 +132,7 @@ class UNet(eqx.Module):
         self.head = Conv(base, config.channels, 1, key=next(keys), zero=True)
 
     def __call__(self, t: Float[Array, ""], z: Float[Array, "h w c"]) -> Float[Array, "h w c"]:
-        emb = sinusoidal_embedding(t, self.config.widths[0])
+        emb = TIME_ENCODINGS[self.config.time_encoding](t, self.config.widths[0])
         emb = self.time_mlp[1](jax.nn.silu(self.time_mlp[0](emb)))
         x0 = self.stem(z, emb)
         x, skips = x0, []

@@ -3,14 +3,16 @@ reference, values and gradients."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ndae.ode.config import preset
-from ndae.ode.layers import Conv, conv_valid, downsample2, upsample2
+from ndae.ode.config import ConfigError, TrainConfig, preset
+from ndae.ode.layers import Conv, conv_valid, downsample2, octave_embedding, sinusoidal_embedding, upsample2
 from ndae.ode.unet import UNet, UNetConfig, count_parameters
 
 
@@ -111,10 +113,17 @@ def _ref_resize(x, factor):
     )[:, int(2 * factor) : int(2 * factor) + int(h * factor), int(2 * factor) : int(2 * factor) + int(w * factor)]
 
 
-def _reference_unet(m, t, z_chw):
-    from ndae.ode.layers import sinusoidal_embedding
+def _reference_embedding(t, dim, encoding):
+    k = np.arange(dim // 2)
+    if encoding == "transformer":
+        freqs = 10000.0 ** (-k / (dim // 2 - 1))
+    else:  # periods 16 ... 1 time units, evenly spaced in log
+        freqs = 2 * np.pi / (16.0 * (1.0 / 16.0) ** (k / (dim // 2 - 1)))
+    return jnp.asarray(np.concatenate([np.sin(float(t) * freqs), np.cos(float(t) * freqs)]), jnp.float32)
 
-    emb = sinusoidal_embedding(t, m.config.widths[0])
+
+def _reference_unet(m, t, z_chw):
+    emb = _reference_embedding(t, m.config.widths[0], m.config.time_encoding)
     emb = jax.nn.silu(emb @ m.time_mlp[0].weight + m.time_mlp[0].bias) @ m.time_mlp[1].weight + m.time_mlp[1].bias
     x0 = _ref_block(z_chw, m.stem, emb)
     x, skips = x0, []
@@ -130,13 +139,44 @@ def _reference_unet(m, t, z_chw):
     return _ref_conv(x, m.head)
 
 
-@pytest.mark.parametrize("attention", [True, False])
-def test_matches_nchw_reference(attention):
-    m = _randomise_head(UNet(UNetConfig(12, (8, 16, 32), attention), key=jax.random.PRNGKey(0)))
+@pytest.mark.parametrize(("attention", "encoding"), [(True, "transformer"), (False, "transformer"), (True, "octaves")])
+def test_matches_nchw_reference(attention, encoding):
+    m = _randomise_head(UNet(UNetConfig(12, (8, 16, 32), attention, time_encoding=encoding), key=jax.random.PRNGKey(0)))
     z = jax.random.normal(jax.random.PRNGKey(1), (16, 16, 12))
     ours = m(jnp.float32(1.5), z)
     ref = _reference_unet(m, jnp.float32(1.5), jnp.transpose(z, (2, 0, 1)))
     np.testing.assert_allclose(ours, jnp.transpose(ref, (1, 2, 0)), atol=1e-4, rtol=1e-4)
+
+
+def test_time_encodings_closed_forms():
+    """Octaves: periods 16, 8, 4, 2, 1 for ten dimensions, so at t = 4 the angles are pi/2, pi, 2 pi, 4 pi, 8 pi; the
+    Transformer's: frequencies 1, 1e-1, ... 1e-4 for ten."""
+    np.testing.assert_allclose(octave_embedding(jnp.float32(4.0), 10), [1, 0, 0, 0, 0, 0, -1, 1, 1, 1], atol=1e-5)
+    np.testing.assert_allclose(octave_embedding(jnp.float32(0.0), 16), [0] * 8 + [1] * 8, atol=1e-7)
+    t = 2.0
+    freqs = np.array([1.0, 1e-1, 1e-2, 1e-3, 1e-4])
+    want = np.concatenate([np.sin(t * freqs), np.cos(t * freqs)])
+    np.testing.assert_allclose(sinusoidal_embedding(jnp.float32(t), 10), want, atol=1e-6)
+    # over a process from t = -1 to 5 every octave frequency moves; only two of the Transformer's eight turn a radian
+    ts = jnp.linspace(-1.0, 5.0, 25)
+    moved = lambda f: np.ptp(np.stack([f(t, 16)[:8] for t in ts]), axis=0) > 0.84  # noqa: E731  (sin 1)
+    assert moved(octave_embedding).all()
+    assert moved(sinusoidal_embedding).sum() == 2
+
+
+def test_time_encoding_is_read_from_a_config_and_defaults_to_the_transformers():
+    """A run's config.json written before the field existed loads with the encoding it was trained with; an unknown
+    name is a one-line error naming the field."""
+    d = preset("rgb", "quick").to_dict()
+    assert d["unet"]["time_encoding"] == "transformer"
+    del d["unet"]["time_encoding"]
+    assert TrainConfig.from_dict(d).unet.time_encoding == "transformer"
+    d["unet"]["time_encoding"] = "octaves"
+    assert TrainConfig.from_dict(d).unet == dataclasses.replace(preset("rgb", "quick").unet, time_encoding="octaves")
+    d["unet"]["time_encoding"] = "fourier"
+    want = "^field 'unet.time_encoding' must be one of transformer, octaves, got 'fourier'$"
+    with pytest.raises(ConfigError, match=want):
+        TrainConfig.from_dict(d).check()
 
 
 def test_gradients_match_nchw_reference():
