@@ -104,7 +104,7 @@ def train_and_score(
     loaded = load_run(run)
     n = len(loaded.meta["exemplar_times"])
     tic = time.perf_counter()
-    frames, steps = sample_images(loaded, cfg.size, frame_times(cfg, n), seed=1)
+    frames, steps = sample_images(loaded, cfg.size, frame_times(cfg, n, clock=loaded.clock), seed=1)
     ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end).frames
     row = {
         "exemplar": Path(exemplar).stem,

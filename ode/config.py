@@ -132,6 +132,8 @@ class TrainConfig:
     order: int = 1  # 1: the ODE dz/dt = f(t, z) (the paper's); 0: f(t, noise) is the state at t (ode.dynamics)
     keyframes: int = 0  # train on this many frames evenly spaced in time (first and last kept); 0: every frame
     until: float = 1.0  # train on the frames up to this fraction of [t_S, t_E] only (extrapolate past it)
+    retime: float = 0.0  # the share of the frames' times set by how much they change (ode/clock.py); 0: their own
+    # times, the paper's
     # svBRDF only: the ODE runs at crop size; each iteration averages ``crops`` random crops (local loss) or pixel
     # shuffles (init loss) of the size x size exemplar frame
     crop: int = 0
@@ -275,6 +277,13 @@ class TrainConfig:
             raise ConfigError(f"field 'keyframes' must be 0 (every frame) or at least 2, got {self.keyframes}")
         if not 0 < self.until <= 1:
             raise ConfigError(f"field 'until' must be in (0, 1], got {self.until!r}")
+        if not 0 <= self.retime < 1:
+            raise ConfigError(f"field 'retime' must be in [0, 1), got {self.retime!r}")
+        if self.retime and (self.keyframes or self.until < 1):
+            raise ConfigError(
+                "field 'retime' needs every frame (no keyframes, until 1): it measures the change between all of "
+                "them, which would pass the held-out frames' timing to the run"
+            )
         if not self.t_warmup < self.t_start < self.t_end:
             raise ConfigError(
                 f"times must increase: t_warmup {self.t_warmup} < t_start {self.t_start} < t_end {self.t_end}"
@@ -535,15 +544,19 @@ def configured(
     order: int | None = None,
     keyframes: int = 0,
     until: float = 1.0,
+    retime: float | None = None,
 ) -> TrainConfig:
     """A preset with what ``ndae train`` lets a user change (``ndae batch`` uses the same): another size (svBRDF:
     the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model, iteration count, model
-    order and the training frames (key frames, the part of the time range)."""
+    order, the training frames (key frames, the part of the time range) and their retiming (None: the
+    preset's)."""
     cfg = preset(kind, name)
     changes: dict[str, Any] = {"seed": seed, "order": cfg.order if order is None else order}
     changes.update(keyframes=keyframes, until=until)
     if features:
         changes["features"] = features
+    if retime is not None:
+        changes["retime"] = retime
     cfg = dataclasses.replace(cfg, **changes)
     if size:
         from .projection import VARIANTS

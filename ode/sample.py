@@ -19,6 +19,7 @@ from jaxtyping import Array, Float
 from ndae import renderer
 
 from .checkpoint import CHECKPOINT, RunError, checkpoint_iteration, load_checkpoint, load_config
+from .clock import Clock
 from .config import TrainConfig
 from .dynamics import make_dynamics
 from .projection import make_variant
@@ -35,6 +36,11 @@ class LoadedRun:
     model: eqx.Module
     iteration: int
 
+    @property
+    def clock(self) -> Clock | None:
+        """Where the exemplar's times lie in the model's (None: the same)."""
+        return Clock.of_run(self.meta)
+
 
 def load_run(run_dir: str | Path, features=None) -> LoadedRun:
     """A run folder's config and latest checkpoint. ``features`` is only needed to evaluate losses."""
@@ -46,9 +52,12 @@ def load_run(run_dir: str | Path, features=None) -> LoadedRun:
     return LoadedRun(run, cfg, meta, variant, state["model"], int(header["iter"]))
 
 
-def frame_times(cfg: TrainConfig, n_frames: int, warmup: bool = False) -> np.ndarray:
-    """n_frames evenly over [t_S, t_E]; with ``warmup``, frames at the same spacing before t_S from t_I on."""
+def frame_times(cfg: TrainConfig, n_frames: int, warmup: bool = False, clock: Clock | None = None) -> np.ndarray:
+    """n_frames evenly over [t_S, t_E] of the exemplar's clock, as model times (``clock``: a retimed run's,
+    :meth:`Clock.of_run`); with ``warmup``, frames at the same spacing before t_S from t_I on."""
     times = np.linspace(cfg.t_start, cfg.t_end, n_frames)
+    if clock is not None:
+        times = clock.to_model(times)
     if warmup:
         dt = (cfg.t_end - cfg.t_start) / max(n_frames - 1, 1)
         n_w = int(round((cfg.t_start - cfg.t_warmup) / dt))

@@ -46,6 +46,7 @@ from .checkpoint import (
     truncate_log,
     write_json,
 )
+from .clock import retimed
 from .config import TrainConfig
 from .distil import TEACHER, Teacher, teacher_state, teacher_states
 from .dynamics import Dynamics, make_dynamics
@@ -362,9 +363,12 @@ class _Loop:
         return rec
 
 
-def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exemplar: Exemplar) -> dict[str, Any]:
-    """config.json: the config, where the exemplar is, the feature network, the times, the device and the
-    libraries."""
+def _run_meta(
+    cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exemplar: Exemplar, own_times: np.ndarray
+) -> dict[str, Any]:
+    """config.json: the config, where the exemplar is, the feature network, the times (and with ``retime`` the
+    frames' own times: the run's :class:`~ode.clock.Clock`), the device and the libraries."""
+    clock = {"exemplar_clock": own_times.tolist()} if cfg.retime else {}
     return {
         **cfg.to_dict(),
         "exemplar": str(Path(exemplar_path).resolve()),
@@ -372,6 +376,7 @@ def _run_meta(cfg: TrainConfig, exemplar_path, features, whole: Exemplar, exempl
         "ndae_version": __version__,
         "exemplar_times": whole.times.tolist(),
         "training_times": exemplar.times.tolist(),
+        **clock,
         **host_info(),
     }
 
@@ -401,6 +406,9 @@ def train(
     cfg.check()
     check_fits(train_bytes(cfg), f"training at {cfg.size}x{cfg.size}", lambda s: train_bytes(cfg, s), cfg.unet.multiple)
     whole: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
+    own_times = whole.times
+    if cfg.retime:
+        whole = retimed(whole, cfg.retime)
     exemplar = training_frames(whole, cfg.keyframes, cfg.until, cfg.t_start, cfg.t_end)
     features = load_features(
         cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames, weights=weights
@@ -412,7 +420,7 @@ def train(
     with RunLock(run):  # one trainer per run folder
         remove_stale_temporaries(run)
         start, state = _Progress.start(run, like, cfg, resume)
-        write_json(run / CONFIG, _run_meta(cfg, exemplar_path, features, whole, exemplar))
+        write_json(run / CONFIG, _run_meta(cfg, exemplar_path, features, whole, exemplar, own_times))
         result = {"run": str(run), "iters_done": start, "iters_total": cfg.iters, "final_loss": None}
         result["features"] = features.info["features"]
         teacher = None

@@ -54,6 +54,13 @@ def _fraction(v: str) -> float:
     return x
 
 
+def _share(v: str) -> float:
+    x = float(v)
+    if not math.isfinite(x) or not 0 <= x < 1:
+        raise argparse.ArgumentTypeError(f"must be a share in [0, 1), got {v}")
+    return x
+
+
 def _port(v: str) -> int:
     n = int(v)
     if not 0 <= n <= 65535:
@@ -175,6 +182,14 @@ def _add_train(sub, shared) -> None:
         default=1.0,
         metavar="U",
         help="train on the frames up to this fraction of the time range only (e.g. 0.6; default 1)",
+    )
+    t.add_argument(
+        "--retime",
+        type=_share,
+        metavar="SHARE",
+        help="spread the frames over the run's time by how much they change as well as by their own times (e.g. "
+        "0.5: half and half; for time-lapses that change in bursts); sampled sequences keep the exemplar's timing "
+        "(default: the preset's, 0)",
     )
     t.add_argument(
         "--resume",
@@ -412,7 +427,15 @@ def cmd_train(a) -> dict:
     if a.resume and (Path(a.out) / "config.json").exists():  # another kind of run fails before the preset is built
         check_resumable(Path(a.out), argparse.Namespace(kind=a.kind, **identity))
     cfg = configured(
-        a.kind, a.preset, size=a.size, seed=a.seed, features=a.features, brdf=a.brdf, iters=a.iters, **identity
+        a.kind,
+        a.preset,
+        size=a.size,
+        seed=a.seed,
+        features=a.features,
+        brdf=a.brdf,
+        iters=a.iters,
+        retime=a.retime,
+        **identity,
     )
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None, weights=a.weights)
     if "teacher" in res:
@@ -496,7 +519,7 @@ def _demo(a, files, tic: float) -> dict:
     exemplar, run, cfg = _demo_train(a, a.kind)
     loaded = load_run(run)
     n = len(loaded.meta["exemplar_times"])
-    times = frame_times(cfg, n)
+    times = frame_times(cfg, n, clock=loaded.clock)
     picks = np.linspace(0, n - 1, 6).round().astype(int)
     summary = {
         "kind": a.kind,

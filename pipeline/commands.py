@@ -26,7 +26,7 @@ def sample_times(loaded, size: int, frames: int | None = None, warmup: bool = Fa
     check_fits(
         sample_bytes(cfg, size, n), f"{n} frames at {size}x{size}", lambda s: sample_bytes(cfg, s, n), cfg.unet.multiple
     )
-    return frame_times(cfg, n, warmup=warmup)
+    return frame_times(cfg, n, warmup=warmup, clock=loaded.clock)
 
 
 def sample_args(a):

@@ -92,7 +92,8 @@ def _method_frames(run: Path):
 
     loaded, size, times = sample_setup(run)
     cfg = loaded.config
-    unit = (times - cfg.t_start) / (cfg.t_end - cfg.t_start)
+    own = times if loaded.clock is None else loaded.clock.to_real(times)  # paired in the exemplar's clock
+    unit = (own - cfg.t_start) / (cfg.t_end - cfg.t_start)
     sampled = sample(loaded, size, times, seed=0)
     maps = sampled.maps()
     relight = None if maps is None else (lambda light: render_frames(loaded, maps, LIGHTS[light]))

@@ -13,14 +13,14 @@ from PIL import Image
 
 from ndae.export.media import to_uint8
 from ndae.ode.exemplar import load_exemplar
-from ndae.ode.sample import load_run, sample
+from ndae.ode.sample import frame_times, load_run, sample
 
 
 def pair(run: str, size: int, frames: int, seed: int) -> np.ndarray:
     """Two rows (exemplar, sample) of ``frames`` frames evenly over [t_S, t_E], ``size`` pixels high."""
     loaded = load_run(run)
     cfg = loaded.config
-    times = np.linspace(cfg.t_start, cfg.t_end, frames, dtype=np.float32)
+    times = frame_times(cfg, frames, clock=loaded.clock)
     made = sample(loaded, size, times, seed=seed).images()
     n = len(loaded.meta["exemplar_times"])
     whole = load_exemplar(loaded.meta["exemplar"], size, n, cfg.t_start, cfg.t_end).frames

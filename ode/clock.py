@@ -1,0 +1,75 @@
+"""A run's clock: where in the model's time each moment of the exemplar's own time lies.
+
+A time-lapse can change in bursts (a capture gap, a sudden spread of rust) that a smooth field has to cover in a
+frame interval or two. ``retime`` spreads the exemplar's frames over [t_S, t_E] by how much they change as well as by
+their own times, so the field gets more model time where the exemplar changes fast; the run keeps both sets of
+times, and sampling maps the user's times (the exemplar's clock) onto the model's, so sequences keep the exemplar's
+timing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Float
+
+from .exemplar import Exemplar
+from .features import random_multiscale
+from .losses import gram_loss
+
+
+@eqx.filter_jit
+def _gram_step(features, x: Float[jnp.ndarray, "h w 3"], y: Float[jnp.ndarray, "h w 3"]):
+    return gram_loss(features(x), features(y))
+
+
+def frame_changes(features, frames: Float[np.ndarray, "n s s 3"]) -> Float[np.ndarray, " n-1"]:
+    """Gram distance of each pair of consecutive frames under ``features``."""
+    return np.array([float(_gram_step(features, jnp.asarray(a), jnp.asarray(b))) for a, b in zip(frames, frames[1:])])
+
+
+def change_times(
+    times: Float[np.ndarray, " n"], changes: Float[np.ndarray, " n-1"], share: float
+) -> Float[np.ndarray, " n"]:
+    """Frame times on the same span whose every interval is ``1 - share`` of its own share of the span plus
+    ``share`` of its share of the total change (0: ``times`` unchanged)."""
+    steps = np.diff(np.asarray(times, np.float64))
+    changes = np.maximum(np.asarray(changes, np.float64), 0.0)
+    total = changes.sum()
+    mix = (1.0 - share) * steps / steps.sum() + (share * changes / total if total > 0 else share * steps / steps.sum())
+    out = times[0] + (times[-1] - times[0]) * np.concatenate([[0.0], np.cumsum(mix)])
+    out[-1] = times[-1]
+    return out.astype(np.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class Clock:
+    """Matching knots: the exemplar frames' own times (``real``) and the times the run trained them at
+    (``model``), both on [t_S, t_E]; piecewise linear between them."""
+
+    real: Float[np.ndarray, " n"]
+    model: Float[np.ndarray, " n"]
+
+    def to_model(self, t: Float[np.ndarray, " m"]) -> Float[np.ndarray, " m"]:
+        return np.interp(t, self.real, self.model).astype(np.float32)
+
+    def to_real(self, t: Float[np.ndarray, " m"]) -> Float[np.ndarray, " m"]:
+        return np.interp(t, self.model, self.real).astype(np.float32)
+
+    @classmethod
+    def of_run(cls, meta: dict) -> Clock | None:
+        """A run's clock from its config.json (None: the run trained on the exemplar's own times)."""
+        if "exemplar_clock" not in meta:
+            return None
+        return cls(np.asarray(meta["exemplar_clock"], np.float64), np.asarray(meta["exemplar_times"], np.float64))
+
+
+def retimed(ex: Exemplar, share: float) -> Exemplar:
+    """``ex`` with its frames spread over its time span by their change as well (:func:`change_times`), measured
+    by the Gram distance under the metrics' fixed random network: a property of the exemplar, the same whichever
+    loss features the run uses."""
+    changes = frame_changes(random_multiscale(0), ex.frames)
+    return dataclasses.replace(ex, times=change_times(ex.times, changes, share))

@@ -1,0 +1,93 @@
+"""Retiming (ode/clock.py): frame times spread by change, the run's clock, and sampling in the exemplar's clock."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import tiny_rgb_config
+
+from ndae.metrics import realism
+from ndae.ode.clock import Clock, change_times, frame_changes, retimed
+from ndae.ode.config import ConfigError
+from ndae.ode.exemplar import Exemplar, load_exemplar
+from ndae.ode.features import random_multiscale
+from ndae.ode.sample import frame_times, load_run, sample
+from ndae.ode.train import train
+from ndae.pipeline.cli import main
+from ndae.pipeline.commands import sample_times
+from ndae.pipeline.evaluation import evaluate_runs
+
+
+def test_change_times_closed_forms():
+    times = np.array([0.0, 1.0, 2.0, 3.0], np.float32)
+    # every interval: half its third of the span, plus half its share of the change (all in the middle one)
+    np.testing.assert_allclose(change_times(times, np.array([0.0, 3.0, 0.0]), 0.5), [0, 0.5, 2.5, 3], atol=1e-6)
+    np.testing.assert_allclose(change_times(times, np.array([1.0, 1.0, 1.0]), 0.7), times, atol=1e-6)
+    np.testing.assert_array_equal(change_times(times, np.array([0.0, 3.0, 0.0]), 0.0), times)
+    # uneven own times (timestamps) keep their part; no change at all leaves them as they are
+    own = np.array([0.0, 0.5, 3.0], np.float32)
+    np.testing.assert_allclose(change_times(own, np.array([2.0, 0.0]), 0.5), [0, 0.25 * 3 / 3 + 1.5, 3], atol=1e-6)
+    np.testing.assert_allclose(change_times(own, np.zeros(2), 0.5), own, atol=1e-6)
+
+
+def test_clock_maps_both_ways_and_is_absent_for_runs_on_their_own_times():
+    c = Clock(real=np.array([0.0, 1.0, 2.0]), model=np.array([0.0, 1.5, 2.0]))
+    np.testing.assert_allclose(c.to_model(np.array([0.5, 1.0, 1.5, 2.0])), [0.75, 1.5, 1.75, 2.0])
+    np.testing.assert_allclose(c.to_real(c.to_model(np.linspace(0, 2, 9))), np.linspace(0, 2, 9), atol=1e-6)
+    assert Clock.of_run({"exemplar_times": [0, 1]}) is None
+
+
+def test_retimed_gives_a_jump_in_appearance_its_share_of_the_time():
+    """Five grey frames, then five white: all the change is in one interval, so with share 0.5 that interval
+    takes half the span plus its ninth of the other half."""
+    frames = np.concatenate([np.full((5, 16, 16, 3), 0.3), np.full((5, 16, 16, 3), 0.9)]).astype(np.float32)
+    frames += np.random.default_rng(0).normal(0, 0.02, frames.shape).astype(np.float32)  # same texture, fresh noise
+    ex = Exemplar(frames=frames, times=np.linspace(0, 5, 10, dtype=np.float32), source="test")
+    d = frame_changes(random_multiscale(0), frames)
+    assert d.shape == (9,) and d.argmax() == 4 and d[4] > 50 * np.delete(d, 4).max()
+    r = retimed(ex, 0.5)
+    assert r.times[0] == 0 and r.times[-1] == 5 and np.all(np.diff(r.times) > 0)
+    assert r.times[5] - r.times[4] == pytest.approx(5 * (0.5 + 0.5 / 9), abs=0.02)
+    np.testing.assert_array_equal(r.frames, ex.frames)
+
+
+def test_retime_needs_every_frame():
+    with pytest.raises(ConfigError, match="^field 'retime' must be in \\[0, 1\\), got 1.0$"):
+        tiny_rgb_config(retime=1.0).check()
+    with pytest.raises(ConfigError, match="field 'retime' needs every frame"):
+        tiny_rgb_config(retime=0.5, keyframes=4).check()
+
+
+def test_a_retimed_run_samples_and_evaluates_in_the_exemplar_clock(trained_run, tmp_path):
+    """The run keeps the frames' own times and its retimed ones; its sequences at the exemplar's frame times are
+    sampled at the retimed times, and `ndae evaluate` pairs them with the frames they trained on."""
+    _, gif = trained_run
+    run = tmp_path / "run"
+    train(gif, run, tiny_rgb_config(retime=0.5), progress=False)
+    meta = json.loads((run / "config.json").read_text())
+    own, model = np.array(meta["exemplar_clock"]), np.array(meta["exemplar_times"])
+    np.testing.assert_allclose(own, np.linspace(0, 5, 12), atol=1e-6)  # the gif's frames, evenly spaced
+    assert meta["retime"] == 0.5 and np.abs(model - own).max() > 0.05 and np.all(np.diff(model) > 0)
+    loaded = load_run(run)
+    np.testing.assert_allclose(sample_times(loaded, 16), model, atol=1e-5)  # the frames' times, in model time
+    np.testing.assert_allclose(frame_times(loaded.config, 12), own, atol=1e-6)  # without the clock: uniform
+    row = evaluate_runs([str(run)], str(gif), features="random")["rows"][0]
+    frames = sample(loaded, 16, model, seed=0).images()
+    truth = load_exemplar(gif, 16, 12, 0.0, 5.0).frames
+    want = realism(random_multiscale(0), frames, truth)
+    assert row["gram"] == pytest.approx(want["gram"], rel=1e-3)
+    # paired in model time instead (each sampled frame against the frame whose retimed time it passed) would differ
+    wrong = realism(random_multiscale(0), frames, truth[Exemplar(truth, model.astype(np.float32), "").index_at(own)])
+    assert abs(wrong["gram"] - want["gram"]) > 10 * abs(row["gram"] - want["gram"]), (wrong["gram"], want["gram"])
+
+
+@pytest.mark.parametrize("share", ["1", "-0.1", "nan"])
+def test_bad_retime_is_a_one_line_usage_error(share, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["train", "x.gif", "--out", str(tmp_path / "r"), "--retime", share])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1
+    assert "--retime" in err[0] and f"must be a share in [0, 1), got {share}" in err[0]
+    assert not (tmp_path / "r").exists()
