@@ -45,6 +45,14 @@ def change_times(
     return out.astype(np.float32)
 
 
+def _through(t, knots: np.ndarray, onto: np.ndarray) -> np.ndarray:
+    """``t`` mapped piecewise linearly from ``knots`` onto ``onto``; the same outside the knots' span (the warm-up's
+    times before t_S, which neither clock retimes)."""
+    t = np.asarray(t, np.float64)
+    inside = (t >= knots[0]) & (t <= knots[-1])
+    return np.where(inside, np.interp(t, knots, onto), t).astype(np.float32)
+
+
 @dataclasses.dataclass(frozen=True)
 class Clock:
     """Matching knots: the exemplar frames' own times (``real``) and the times the run trained them at
@@ -54,10 +62,10 @@ class Clock:
     model: Float[np.ndarray, " n"]
 
     def to_model(self, t: Float[np.ndarray, " m"]) -> Float[np.ndarray, " m"]:
-        return np.interp(t, self.real, self.model).astype(np.float32)
+        return _through(t, self.real, self.model)
 
     def to_real(self, t: Float[np.ndarray, " m"]) -> Float[np.ndarray, " m"]:
-        return np.interp(t, self.model, self.real).astype(np.float32)
+        return _through(t, self.model, self.real)
 
     @classmethod
     def of_run(cls, meta: dict) -> Clock | None:

@@ -41,6 +41,11 @@ class LoadedRun:
         """Where the exemplar's times lie in the model's (None: the same)."""
         return Clock.of_run(self.meta)
 
+    def exemplar_times(self, times: Float[np.ndarray, " n"]) -> Float[np.ndarray, " n"]:
+        """Model times on the exemplar's clock (what a manifest's ``time`` says; the same for a run not retimed)."""
+        clock = self.clock
+        return np.asarray(times, np.float32) if clock is None else clock.to_real(times)
+
 
 def load_run(run_dir: str | Path, features=None) -> LoadedRun:
     """A run folder's config and latest checkpoint. ``features`` is only needed to evaluate losses."""

@@ -29,6 +29,15 @@ def sample_times(loaded, size: int, frames: int | None = None, warmup: bool = Fa
     return frame_times(cfg, n, warmup=warmup, clock=loaded.clock)
 
 
+def times_record(loaded, times) -> dict:
+    """The times a command's record lists: ``times`` on the exemplar's clock and, for a retimed run, the run's own
+    (``model_times``)."""
+    record = {"times": [round(float(t), 6) for t in loaded.exemplar_times(times)]}
+    if loaded.clock is not None:
+        record["model_times"] = [round(float(t), 6) for t in times]
+    return record
+
+
 def sample_args(a):
     """:func:`sample_setup` from a command's --size / --frames / --warmup."""
     return sample_setup(a.run, a.size, a.frames, getattr(a, "warmup", False))
@@ -67,7 +76,7 @@ def sample_run(loaded, size: int, times, seed: int, out, fps: float) -> tuple[di
         "iteration": loaded.iteration,
         "size": size,
         "seed": seed,
-        "times": [round(float(t), 6) for t in times],
+        **times_record(loaded, times),
         "solver_steps": sampled.steps,
     }
     maps = sampled.maps()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands import intensity, sample_args, sample_setup, write_relit, write_sequence
+from .commands import intensity, sample_args, sample_setup, times_record, write_relit, write_sequence
 
 
 def export_maps(
@@ -48,6 +48,7 @@ def write_maps(
     from ndae.ode import __version__
 
     at = lambda name: out.path(f"{sub}/{name}" if sub else name)
+    shown = loaded.exemplar_times(times)  # the exemplar's clock: a retimed run's own times go in model_time
     frames = []
     for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True, disable=not progress):
         m = maps.frame(i)
@@ -57,7 +58,8 @@ def write_maps(
         frames.append(
             {
                 "file": frame_name(i),
-                "time": round(float(times[i]), 6),
+                "time": round(float(shown[i]), 6),
+                **({"model_time": round(float(times[i]), 6)} if loaded.clock is not None else {}),
                 "height_range": [float(maps.height[i].min()), float(maps.height[i].max())],
             }
         )
@@ -123,7 +125,7 @@ def cmd_relight(a) -> dict:
         "renderer": a.renderer,
         "size": size,
         "seed": a.seed,
-        "times": [round(float(t), 6) for t in times],
+        **times_record(loaded, times),
         "light_intensity": intensity(loaded),
     }
     with out:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands import sample_times, write_relit, write_sequence, write_svbrdf_sample
+from .commands import sample_times, times_record, write_relit, write_sequence, write_svbrdf_sample
 
 
 def target_picture(path: str | Path, size: int | None, multiple: int) -> np.ndarray:
@@ -62,7 +62,7 @@ def cmd_transfer(a) -> dict:
         "iteration": loaded.iteration,
         "size": size,
         "seed": a.seed,
-        "times": [round(float(t), 6) for t in times],
+        **times_record(loaded, times),
         "replaced": variant.picture_is,
         "encoding": encoding.to_dict(),
         "solver_steps": steps,

@@ -56,7 +56,7 @@ def cmd_view(a) -> dict:
                 manifest = write_maps(loaded, maps, times, a.seed, out, "export", png=8)
                 view = build_svbrdf(out.root / "export", manifest, out, title=title)
             else:
-                view = build_rgb(sampled.images(), times, out, title=title)
+                view = build_rgb(sampled.images(), loaded.exemplar_times(times), out, title=title)
     n, size = len(view["frames"]), view["size"]
     print(f"ndae view: {view['kind']} viewer of {n} frames at {size}x{size} -> {out.root}/index.html")
     if a.serve:

@@ -39,6 +39,13 @@ def test_clock_maps_both_ways_and_is_absent_for_runs_on_their_own_times():
     assert Clock.of_run({"exemplar_times": [0, 1]}) is None
 
 
+def test_clock_leaves_times_outside_its_span_alone():
+    """The warm-up's times (before t_S) are the same on both clocks; inside the span the knots apply."""
+    c = Clock(real=np.array([0.0, 1.0, 2.0]), model=np.array([0.0, 1.5, 2.0]))
+    np.testing.assert_allclose(c.to_real(np.array([-1.0, -0.25, 1.5, 2.0])), [-1.0, -0.25, 1.0, 2.0])
+    np.testing.assert_allclose(c.to_model(np.array([-2.0, 0.5])), [-2.0, 0.75])
+
+
 def test_retimed_gives_a_jump_in_appearance_its_share_of_the_time():
     """Five grey frames, then five white: all the change is in one interval, so with share 0.5 that interval
     takes half the span plus its ninth of the other half."""
@@ -81,6 +88,14 @@ def test_a_retimed_run_samples_and_evaluates_in_the_exemplar_clock(trained_run, 
     # paired in model time instead (each sampled frame against the frame whose retimed time it passed) would differ
     wrong = realism(random_multiscale(0), frames, truth[Exemplar(truth, model.astype(np.float32), "").index_at(own)])
     assert abs(wrong["gram"] - want["gram"]) > 10 * abs(row["gram"] - want["gram"]), (wrong["gram"], want["gram"])
+    # what `ndae sample` records: the exemplar's clock as `times` (warm-up frames as they are), the run's as well
+    assert main(["sample", str(run), "--out", str(tmp_path / "s"), "--size", "16", "--warmup"]) == 0
+    info = json.loads((tmp_path / "s" / "sample.json").read_text())
+    warm = int(round(1.0 / (5.0 / 11)))  # t_I = -1 at the frames' spacing
+    assert len(info["times"]) == len(info["model_times"]) == 12 + warm
+    np.testing.assert_allclose(info["times"][warm:], own, atol=1e-5)
+    np.testing.assert_allclose(info["model_times"][warm:], model, atol=1e-5)
+    assert info["times"][:warm] == info["model_times"][:warm] and info["times"][0] == pytest.approx(-1.0)
 
 
 @pytest.mark.parametrize("share", ["1", "-0.1", "nan"])

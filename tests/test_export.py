@@ -219,3 +219,35 @@ def test_render_teaser_and_flash_scenes(exported, tmp_path):
     )
     assert read_video_frames(flash).shape[0] == 4
     assert main(["render", str(exported), "--scene", "flash", "--out", str(tmp_path / "x.mp4"), "--res", "8x6"]) == 2
+
+
+def test_a_retimed_runs_manifest_times_are_the_exemplars_clock(svbrdf_run, tmp_path):
+    """A retimed run's export lists each frame at its time on the exemplar's clock (what `ndae render` schedules
+    by) and at the run's own (``model_time``); a run not retimed writes no ``model_time``."""
+    import dataclasses
+
+    from ndae.export.outdir import OutputFolder
+    from ndae.ode.sample import load_run, sample_maps
+    from ndae.pipeline.svbrdf import write_maps
+
+    loaded = load_run(svbrdf_run)
+    cfg = loaded.config
+    real = np.linspace(cfg.t_start, cfg.t_end, 5)
+    model = real.copy()
+    model[1:4] = cfg.t_start + (cfg.t_end - cfg.t_start) * np.array([0.1, 0.2, 0.6])
+    retimed = dataclasses.replace(
+        loaded, meta={**loaded.meta, "exemplar_clock": real.tolist(), "exemplar_times": model.tolist()}
+    )
+    times = np.asarray(model[[0, 2, 4]], np.float32)
+    maps, _ = sample_maps(retimed, 16, times, seed=0)
+    for run, name in ((retimed, "retimed"), (loaded, "own")):
+        out = OutputFolder.open(tmp_path / name, "export")
+        with out:
+            write_maps(run, maps, times, 0, out, png=None, progress=False)
+        frames = read_manifest(tmp_path / name)["frames"]
+        if run is retimed:
+            assert [fr["time"] for fr in frames] == pytest.approx(real[[0, 2, 4]], abs=1e-5)
+            assert [fr["model_time"] for fr in frames] == pytest.approx(times, abs=1e-6)
+        else:
+            assert [fr["time"] for fr in frames] == pytest.approx(times, abs=1e-6)
+            assert all("model_time" not in fr for fr in frames)
