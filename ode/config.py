@@ -491,7 +491,9 @@ _SVBRDF_SMALL = dataclasses.replace(
 # long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
 # first frame and a third network level, so the receptive field keeps its size relative to the texture; trained on
 # the frames, coarse to fine as above, its last 600 local iterations on the whole 128^2 frame (3.4x a crop
-# iteration's cost). About an hour on 2 cores (README, "Quality figures").
+# iteration's cost). About an hour on 2 cores (README, "Quality figures"). Distilled from a zeroth-order teacher at
+# 128^2 (the `direct` schedule, then 3,850 distil iterations: 55 minutes) it was worse on copper_patinating (structure
+# 0.68, Gram 0.0161 -> 0.0199): the regression blurred the teacher's patches, which score as this preset does.
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_SMALL,
     preset="long",
