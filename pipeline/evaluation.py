@@ -92,7 +92,7 @@ def _method_frames(run: Path):
 
     loaded, size, times = sample_setup(run)
     cfg = loaded.config
-    own = times if loaded.clock is None else loaded.clock.to_real(times)  # paired in the exemplar's clock
+    own = loaded.exemplar_times(times)  # paired in the exemplar's clock
     unit = (own - cfg.t_start) / (cfg.t_end - cfg.t_start)
     sampled = sample(loaded, size, times, seed=0)
     maps = sampled.maps()
