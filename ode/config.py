@@ -358,7 +358,10 @@ _RGB_PAPER = TrainConfig(
 # and let per-pixel noise through). The warm-up is trained alone first (R = 1: every iteration from fresh noise to
 # t_S) at a higher learning rate, then Alg. 1 with R = 6 at a lower one, halving on plateaus. Noise of std 0.5 at t_I
 # starts the state mostly inside [0, 1], so the range penalty does not dominate the first iterations and the field
-# stays soft (3-7 solver steps per Alg. 1 segment). Measured on 2 cores: about 6 minutes in all.
+# stays soft (3-7 solver steps per Alg. 1 segment). The frames are retimed by half (retime 0.5, ode/clock.py): on
+# one machine, trained on the frames' own times, two seeds of three on rusting_steel and growing_sprouts' seed 0
+# gave smudges instead of the exemplar's forms (structure 0.52, 0.28, 0.92; 0.40); retimed, 0.84, 0.84, 0.96; 0.92,
+# with a lower Gram on all four and on melting_honey (README, "Retiming on three seeds"). About 6-10 minutes.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",
@@ -374,6 +377,7 @@ _RGB_QUICK = dataclasses.replace(
     noise_std=0.5,
     fallback_features="pca",
     warmup="direct",
+    retime=0.5,
 )
 
 # long: for a CPU left running for half an hour to an hour: the quick recipe at 64^2, twice the resolution, so
@@ -396,6 +400,7 @@ _RGB_LONG = dataclasses.replace(
     plateau_patience=300,
     checkpoint_every=50,
     warmup="seeded",
+    retime=0.0,  # retimed by half, the long preset's mean Gram did not move (0.0119 -> 0.0118; README, "Retiming")
 )
 
 # direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time
@@ -408,6 +413,7 @@ _RGB_DIRECT = dataclasses.replace(
     order=0,
     phases=(PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3)),
     checkpoint_every=200,
+    retime=0.0,  # not measured with the zeroth-order model
 )
 
 # svBRDF (docs/method.md): 256^2 flash-lit frames, ODE at 128^2 crops, 20k init iterations (R = 2) then 40k local-crop
@@ -551,7 +557,7 @@ def configured(
     """A preset with what ``ndae train`` lets a user change (``ndae batch`` uses the same): another size (svBRDF:
     the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model, iteration count, model
     order, the training frames (key frames, the part of the time range) and their retiming (None: the
-    preset's)."""
+    preset's, which gives way to key frames and ``until``: it needs every frame)."""
     cfg = preset(kind, name)
     changes: dict[str, Any] = {"seed": seed, "order": cfg.order if order is None else order}
     changes.update(keyframes=keyframes, until=until)
@@ -559,6 +565,8 @@ def configured(
         changes["features"] = features
     if retime is not None:
         changes["retime"] = retime
+    elif keyframes or until < 1:
+        changes["retime"] = 0.0
     cfg = dataclasses.replace(cfg, **changes)
     if size:
         from .projection import VARIANTS

@@ -100,6 +100,7 @@ def tiny_config():
         features="random",
         lr=2e-3,
         warmup="solve",  # see tiny_rgb_config
+        retime=0.0,  # see tiny_rgb_config
     )
 
 
@@ -122,6 +123,7 @@ def tiny_rgb_config(**changes):
         # flat picture, which the checks written on these runs (transfer's colour offset) do not expect; the
         # one-pass warm-ups have their own tests (test_solve, test_train)
         warmup="solve",
+        retime=0.0,  # the frames' own times, which the checks on these runs pair with; retiming: test_clock
     )
     return dataclasses.replace(cfg, **changes)
 

@@ -98,6 +98,19 @@ def test_a_retimed_run_samples_and_evaluates_in_the_exemplar_clock(trained_run, 
     assert info["times"][:warm] == info["model_times"][:warm] and info["times"][0] == pytest.approx(-1.0)
 
 
+def test_the_quick_preset_retimes_unless_the_frames_are_held_out():
+    """RGB quick retimes by half; key frames or ``until`` (which need the frames' own times) turn the preset's
+    retiming off, and asking for it with them is refused."""
+    from ndae.ode.config import configured
+
+    assert configured("rgb", "quick").retime == 0.5 and configured("rgb", "long").retime == 0.0
+    assert configured("rgb", "quick", keyframes=5).retime == 0.0 and configured("rgb", "quick", until=0.6).retime == 0.0
+    assert configured("rgb", "quick", retime=0.25).retime == 0.25 and configured("svbrdf", "quick").retime == 0.0
+    assert configured("rgb", "paper").retime == 0.0 and configured("rgb", "direct").retime == 0.0
+    with pytest.raises(ConfigError, match="field 'retime' needs every frame"):
+        configured("rgb", "quick", keyframes=5, retime=0.5).check()
+
+
 @pytest.mark.parametrize("share", ["1", "-0.1", "nan"])
 def test_bad_retime_is_a_one_line_usage_error(share, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
