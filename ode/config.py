@@ -360,8 +360,9 @@ _RGB_PAPER = TrainConfig(
 # starts the state mostly inside [0, 1], so the range penalty does not dominate the first iterations and the field
 # stays soft (3-7 solver steps per Alg. 1 segment). The frames are retimed by half (retime 0.5, ode/clock.py): on
 # one machine, trained on the frames' own times, two seeds of three on rusting_steel and growing_sprouts' seed 0
-# gave smudges instead of the exemplar's forms (structure 0.52, 0.28, 0.92; 0.40); retimed, 0.84, 0.84, 0.96; 0.92,
-# with a lower Gram on all four and on melting_honey (README, "Retiming on three seeds"). About 6-10 minutes.
+# missed the structure goal (0.52, 0.28, 0.92; 0.40); retimed, 0.84, 0.84, 0.96; 0.92, with a lower Gram on all four
+# and on melting_honey (README, "Retiming on three seeds"; on that CPU neither forms rusting_steel's round spots).
+# About 6-10 minutes.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",
