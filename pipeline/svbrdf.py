@@ -48,7 +48,7 @@ def write_maps(
     from ndae.ode import __version__
 
     at = lambda name: out.path(f"{sub}/{name}" if sub else name)
-    shown = loaded.exemplar_times(times)  # the exemplar's clock: a retimed run's own times go in model_time
+    record = times_record(loaded, times)  # the exemplar's clock; a retimed run's own times go in model_time
     frames = []
     for i in tqdm(range(len(times)), desc="export", unit="frame", dynamic_ncols=True, disable=not progress):
         m = maps.frame(i)
@@ -58,8 +58,8 @@ def write_maps(
         frames.append(
             {
                 "file": frame_name(i),
-                "time": round(float(shown[i]), 6),
-                **({"model_time": round(float(times[i]), 6)} if loaded.clock is not None else {}),
+                "time": record["times"][i],
+                **({"model_time": record["model_times"][i]} if "model_times" in record else {}),
                 "height_range": [float(maps.height[i].min()), float(maps.height[i].max())],
             }
         )

@@ -96,6 +96,10 @@ def test_a_retimed_run_samples_and_evaluates_in_the_exemplar_clock(trained_run, 
     np.testing.assert_allclose(info["times"][warm:], own, atol=1e-5)
     np.testing.assert_allclose(info["model_times"][warm:], model, atol=1e-5)
     assert info["times"][:warm] == info["model_times"][:warm] and info["times"][0] == pytest.approx(-1.0)
+    # the RGB viewer's frames are listed on the exemplar's clock too
+    assert main(["view", str(run), "--out", str(tmp_path / "v"), "--size", "16"]) == 0
+    view = json.loads((tmp_path / "v" / "view.json").read_text())
+    np.testing.assert_allclose([f["time"] for f in view["frames"]], own, atol=1e-5)
 
 
 def test_the_quick_preset_retimes_unless_the_frames_are_held_out():
