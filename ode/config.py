@@ -353,22 +353,27 @@ _RGB_PAPER = TrainConfig(
     plateau_patience=2500,
 )
 
-# quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The first frame is the network's output
-# at t_I (warmup "direct": one pass instead of the adaptive solve, which spent most of its steps learning to denoise
-# and let per-pixel noise through). The warm-up is trained alone first (R = 1: every iteration from fresh noise to
-# t_S) at a higher learning rate, then Alg. 1 with R = 6 at a lower one, halving on plateaus. Noise of std 0.5 at t_I
-# starts the state mostly inside [0, 1], so the range penalty does not dominate the first iterations and the field
-# stays soft (3-7 solver steps per Alg. 1 segment). The frames are retimed by half (retime 0.5, ode/clock.py): on
-# one machine, trained on the frames' own times, two seeds of three on rusting_steel and growing_sprouts' seed 0
-# missed the structure goal (0.52, 0.28, 0.92; 0.40); retimed, 0.84, 0.84, 0.96; 0.92, with a lower Gram on all four
-# and on melting_honey (README, "Retiming on three seeds"; on that CPU neither forms rusting_steel's round spots).
-# About 6-10 minutes.
+# the zeroth-order model's RGB schedule: the `direct` preset's, and the quick preset's teacher
+_RGB_DIRECT_PHASES = (PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3))
+
+# quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The ODE is distilled from a zeroth-order
+# teacher (ode.distil; the `direct` preset's schedule, 2-3 minutes): 2,200 Alg. 1 iterations (R = 11: t_S and one
+# time in each tenth of [t_S, t_E] per noise) regress its colours onto the teacher's states for the same noise, then
+# 600 on the frames at a low rate (3e-4, a fresh optimiser state) sharpen what the regression blurred. The first
+# frame is one network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the
+# seed the teacher's spots grow from (distil loss 0.031 against 0.074 with "direct" after 1,200 iterations). Trained
+# on the frames alone (400 warm-up iterations, then 3,200 with R = 6, `warmup: direct`), the state at t_S was almost
+# uniform and the process grew frame-sized forms from it: grey diagonal streaks or one frame-wide blob on
+# rusting_steel where the exemplar forms round spots, with structure figures that passed them (README, "Distilled
+# from the direct model"). Noise of std 0.5 at t_I starts the state mostly inside [0, 1]. The frames are retimed by
+# half (retime 0.5, ode/clock.py; README, "Retiming on three seeds"). About 8-11 minutes.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",
     size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
-    phases=(PhaseConfig("global", 400, 1, lr=3e-3), PhaseConfig("global", 3200, 6, lr=1e-3)),
+    teacher_phases=_RGB_DIRECT_PHASES,
+    phases=(PhaseConfig("distil", 2200, 11, lr=1e-3), PhaseConfig("global", 600, 6, fresh_optimizer=True, lr=3e-4)),
     lr=3e-3,
     lr_min=2.5e-4,
     eval_every=100,
@@ -377,12 +382,13 @@ _RGB_QUICK = dataclasses.replace(
     features="auto",
     noise_std=0.5,
     fallback_features="pca",
-    warmup="direct",
+    warmup="seeded",
     retime=0.5,
 )
 
-# long: for a CPU left running for half an hour to an hour: the quick recipe at 64^2, twice the resolution, so
-# textures with detail of a few pixels at 32^2 keep it, with more iterations in both phases. Its one-pass first
+# long: for a CPU left running for half an hour to an hour: the quick preset's network and losses at 64^2, twice the
+# resolution, so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then
+# Alg. 1), without a teacher. Its one-pass first
 # frame keeps the noise in the hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew from an
 # almost uniform state into one frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded,
 # the spots appear at random places (README, "Quality figures"). Its plateau schedule halves down to 5e-5: with
@@ -396,6 +402,7 @@ _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
     size=64,
+    teacher_phases=(),
     phases=(PhaseConfig("global", 500, 1, lr=3e-3), PhaseConfig("global", 4500, 6, lr=1e-3)),
     lr_min=5e-5,
     plateau_patience=300,
@@ -412,8 +419,10 @@ _RGB_DIRECT = dataclasses.replace(
     _RGB_QUICK,
     preset="direct",
     order=0,
-    phases=(PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3)),
+    teacher_phases=(),
+    phases=_RGB_DIRECT_PHASES,
     checkpoint_every=200,
+    warmup="direct",  # the ODE's first frame with --order 1, as measured ("The direct preset")
     retime=0.0,  # not measured with the zeroth-order model
 )
 

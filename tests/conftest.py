@@ -91,6 +91,7 @@ def tiny_config():
 
     return dataclasses.replace(
         preset("rgb", "quick"),
+        teacher_phases=(),  # trained on the frames: the teacher has its own tests (test_distil)
         size=16,
         frames=12,
         unet=UNetConfig(channels=12, widths=(8, 16), attention=True),
@@ -111,6 +112,7 @@ def tiny_rgb_config(**changes):
 
     cfg = dataclasses.replace(
         preset("rgb", "quick"),
+        teacher_phases=(),  # trained on the frames: the teacher has its own tests (test_distil)
         size=16,
         frames=12,
         unet=UNetConfig(channels=12, widths=(8, 16), attention=False),

@@ -150,6 +150,7 @@ def real_checkpoint() -> tuple[bytes, Any]:
 
     cfg = dataclasses.replace(
         preset("rgb", "quick"),
+        teacher_phases=(),
         size=8,
         unet=UNetConfig(channels=4, widths=(4, 8), attention=False),
         phases=(PhaseConfig("global", 2, 1),),

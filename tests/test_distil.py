@@ -56,6 +56,25 @@ def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
     assert [p.loss for p in quick.phases] == ["distil"] and quick.order == 1
 
 
+def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_frames():
+    """The RGB quick preset's teacher is the `direct` preset's run on the quick preset's clock; the ODE keeps the
+    noise in its hidden channels at t_S (the seeds of the teacher's forms), regresses onto the teacher, then trains on
+    the frames from a fresh optimiser state at a lower rate."""
+    quick, direct = preset("rgb", "quick"), preset("rgb", "direct")
+    teacher = quick.teacher_config()
+    assert teacher.order == 0 and teacher.phases == direct.phases and not teacher.teacher_phases
+    ignored = {"preset", "checkpoint_every", "warmup", "retime"}  # the warm-up is the ODE's; the clock is quick's
+    for f in dataclasses.fields(teacher):
+        if f.name not in ignored:
+            assert getattr(teacher, f.name) == getattr(direct, f.name), f.name
+    assert teacher.retime == quick.retime == 0.5 and direct.retime == 0.0
+    assert quick.order == 1 and quick.warmup == "seeded" and direct.warmup == "direct"
+    distil_phase, frames = quick.phases
+    assert (distil_phase.loss, distil_phase.refresh, distil_phase.lr) == ("distil", 11, 1e-3)
+    assert (frames.loss, frames.fresh_optimizer, frames.lr) == ("global", True, 3e-4) and frames.lr < distil_phase.lr
+    assert quick.iters == 2800 and sum(p.iters for p in quick.teacher_phases) == 5400
+
+
 def test_the_teacher_follows_iters_and_size():
     from ndae.ode.config import configured
 

@@ -99,12 +99,12 @@ def test_decay_phase_follows_its_cosine_and_resumes_exactly(spots_gif, tmp_path,
 def test_decay_needs_the_phase_rate_and_scales_with_the_phase():
     from ndae.ode.config import ConfigError, preset
 
-    base = preset("rgb", "quick")
+    base = preset("rgb", "long")
     with pytest.raises(ConfigError, match=r"phases\[1\]\.decay"):
         dataclasses.replace(base, phases=(base.phases[0], PhaseConfig("global", 10, 6, decay=10))).check()
-    cfg = dataclasses.replace(base, phases=(base.phases[0], dataclasses.replace(base.phases[1], decay=3200)))
-    assert [p.decay for p in cfg.with_iters(1800).phases] == [0, 1600]
-    assert cfg.extended_to(cfg.iters + 500).phases[1].decay == 3200  # the iterations past it stay at the floor
+    cfg = dataclasses.replace(base, phases=(base.phases[0], dataclasses.replace(base.phases[1], decay=4500)))
+    assert [p.decay for p in cfg.with_iters(2500).phases] == [0, 2250]
+    assert cfg.extended_to(cfg.iters + 500).phases[1].decay == 4500  # the iterations past it stay at the floor
 
 
 def test_resume_reproduces_uninterrupted_run(spots_gif, tmp_path, tiny_config):
@@ -268,6 +268,7 @@ def test_warmup_training_cleans_the_first_frame(tmp_path, warmup):
 
     cfg = dataclasses.replace(
         preset("rgb", "quick"),
+        teacher_phases=(),
         size=16,
         phases=(PhaseConfig("global", 60, 1, lr=3e-3),),
         eval_every=60,
