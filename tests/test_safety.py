@@ -380,8 +380,9 @@ import dataclasses, sys
 from ndae.ode.config import PhaseConfig, preset
 from ndae.ode.train import train
 from ndae.ode.unet import UNetConfig
-cfg = dataclasses.replace(preset("rgb", "quick"), teacher_phases=(), size=16, frames=12, unet=UNetConfig(channels=4, widths=(8, 16),
-                          attention=False), phases=(PhaseConfig("global", 40, 3),), eval_every=20, checkpoint_every=3,
+cfg = dataclasses.replace(preset("rgb", "quick"), teacher_phases=(), size=16, frames=12,
+                          unet=UNetConfig(channels=4, widths=(8, 16), attention=False),
+                          phases=(PhaseConfig("global", 40, 3),), eval_every=20, checkpoint_every=3,
                           features="random", lr=5e-3, distance="gram")
 train(sys.argv[1], sys.argv[2], cfg, resume=sys.argv[3] == "1", progress=False)
 """
