@@ -387,17 +387,16 @@ _RGB_QUICK = dataclasses.replace(
 )
 
 # long: for a CPU left running for half an hour to an hour: the quick preset's network and losses at 64^2, twice the
-# resolution, so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then
-# Alg. 1), without a teacher. Its one-pass first
-# frame keeps the noise in the hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew from an
-# almost uniform state into one frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded,
-# the spots appear at random places (README, "Quality figures"). Its plateau schedule halves down to 5e-5: with
-# quick's floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000 (Gram 0.0135 against 0.0119). Started
-# from a `direct` teacher at 64^2 (1,500 distil iterations, then 2,500 on the frames) it was better on one run of
-# three and worse on two (Gram on rusting_steel seeds 0 / 1 0.0119 -> 0.0103, 0.0100 -> 0.0149; melting_honey
-# 0.0067 -> 0.0085): not adopted (README, "Quality figures"). A cosine rate over the Alg. 1 phase (``decay=4500``)
-# instead of the plateau schedule: better on one run of three (Gram 0.0126 -> 0.0117 on rusting_steel seed 0,
-# melting_honey 0.0067 -> 0.0103), not adopted either.
+# resolution, so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then Alg.
+# 1), without a teacher. Its one-pass first frame keeps the noise in the hidden channels (warmup "seeded"): with
+# "direct" at 64^2 the process grew from an almost uniform state into one frame-sized ring of rust (time order 0.87,
+# change 0.55 on rusting_steel); seeded, the spots appear at random places (README, "Quality figures"). Its plateau
+# schedule halves down to 5e-5: with quick's floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000 (Gram
+# 0.0135 against 0.0119). Started from a `direct` teacher at 64^2 (1,500 distil iterations, then 2,500 on the frames) it
+# was better on one run of three and worse on two (Gram on rusting_steel seeds 0 / 1 0.0119 -> 0.0103, 0.0100 -> 0.0149;
+# melting_honey 0.0067 -> 0.0085): not adopted (README, "Quality figures"). A cosine rate over the Alg. 1 phase
+# (``decay=4500``) instead of the plateau schedule: better on one run of three (Gram 0.0126 -> 0.0117 on rusting_steel
+# seed 0, melting_honey 0.0067 -> 0.0103), not adopted either.
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
