@@ -387,8 +387,8 @@ _RGB_QUICK = dataclasses.replace(
 )
 
 # long: for a CPU left running for half an hour to an hour: the quick preset's network and losses at 64^2, twice the
-# resolution, so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then Alg.
-# 1), without a teacher. Its one-pass first frame keeps the noise in the hidden channels (warmup "seeded"): with
+# resolution, so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then
+# Alg. 1), without a teacher. Its one-pass first frame keeps the noise in the hidden channels (warmup "seeded"): with
 # "direct" at 64^2 the process grew from an almost uniform state into one frame-sized ring of rust (time order 0.87,
 # change 0.55 on rusting_steel); seeded, the spots appear at random places (README, "Quality figures"). Its plateau
 # schedule halves down to 5e-5: with quick's floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000 (Gram
