@@ -300,9 +300,10 @@ def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
     long.check()
     assert long.size == 2 * quick.size and long.crop == 2 * quick.crop
     assert VARIANTS[kind].ode_size(long) % long.unet.multiple == 0
-    assert (quick.warmup, long.warmup) == ("direct", "seeded") and long.order == quick.order == 1
-    # svBRDF: the long ODE trains on the frames, on the schedule of the quick preset's teacher (whole frames last)
-    recipe = quick.teacher_phases or quick.phases
+    assert long.warmup == "seeded" and quick.warmup == {"rgb": "seeded", "svbrdf": "direct"}[kind]
+    assert long.order == quick.order == 1
+    # the long ODE trains on the frames, on the schedule of the quick preset's teacher (svBRDF: whole frames last)
+    recipe = quick.teacher_phases
     assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
     assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
     assert kind == "svbrdf" or long.iters > quick.iters
