@@ -34,6 +34,13 @@ def test_the_distil_loss_compares_the_channels_with_a_meaning_only():
         assert float(v.loss("distil", model, z, target, jax.random.PRNGKey(2))) == pytest.approx(0.04, rel=1e-4)
 
 
+def _assert_same_settings(a, b, ignored: set[str]) -> None:
+    """Every config field but the ``ignored`` ones is the same in ``a`` and ``b``."""
+    for f in dataclasses.fields(a):
+        if f.name not in ignored:
+            assert getattr(a, f.name) == getattr(b, f.name), f.name
+
+
 def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
     """The teacher of the svBRDF quick preset is a `direct` preset's run with a shorter whole-frame phase: every
     setting that changes what is trained is the same, phase by phase, but the phases' lengths (and the name and the
@@ -44,10 +51,7 @@ def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
     assert [dataclasses.replace(p, iters=0) for p in teacher.phases] == [
         dataclasses.replace(p, iters=0) for p in direct.phases
     ]
-    ignored = {"preset", "checkpoint_every", "phases", *LOSS_WEIGHTS}
-    for f in dataclasses.fields(teacher):
-        if f.name not in ignored:
-            assert getattr(teacher, f.name) == getattr(direct, f.name), f.name
+    _assert_same_settings(teacher, direct, ignored={"preset", "checkpoint_every", "phases", *LOSS_WEIGHTS})
     for a, b in zip(teacher.phases, direct.phases):
         assert [getattr(teacher.at_phase(a), n) for n in LOSS_WEIGHTS] == [
             getattr(direct.at_phase(b), n) for n in LOSS_WEIGHTS
@@ -63,10 +67,8 @@ def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_fra
     quick, direct = preset("rgb", "quick"), preset("rgb", "direct")
     teacher = quick.teacher_config()
     assert teacher.order == 0 and teacher.phases == direct.phases and not teacher.teacher_phases
-    ignored = {"preset", "checkpoint_every", "warmup", "retime"}  # the warm-up is the ODE's; the clock is quick's
-    for f in dataclasses.fields(teacher):
-        if f.name not in ignored:
-            assert getattr(teacher, f.name) == getattr(direct, f.name), f.name
+    # the warm-up is the ODE's; the clock is quick's
+    _assert_same_settings(teacher, direct, ignored={"preset", "checkpoint_every", "warmup", "retime"})
     assert teacher.retime == quick.retime == 0.5 and direct.retime == 0.0
     assert quick.order == 1 and quick.warmup == "seeded" and direct.warmup == "direct"
     distil_phase, frames = quick.phases
