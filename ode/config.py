@@ -171,8 +171,9 @@ class TrainConfig:
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
 
     def teacher_config(self) -> TrainConfig:
-        """The zeroth-order run the ``distil`` phases learn from: this config, order 0, on ``teacher_phases``."""
-        return dataclasses.replace(self, order=0, phases=self.teacher_phases, teacher_phases=())
+        """The zeroth-order run the ``distil`` phases learn from: this config, order 0, on ``teacher_phases``, without
+        the kinetic-energy penalty (it weighs the ODE's trajectory; the zeroth-order model has none)."""
+        return dataclasses.replace(self, order=0, phases=self.teacher_phases, teacher_phases=(), kinetic=0.0)
 
     def locate(self, it: int) -> tuple[int, int]:
         """The index of the phase iteration ``it`` belongs to and ``it``'s index in that phase (the last phase for

@@ -77,6 +77,20 @@ def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_fra
     assert quick.iters == 2800 and sum(p.iters for p in quick.teacher_phases) == 5400
 
 
+@pytest.mark.parametrize("kind", ["rgb", "svbrdf"])
+def test_a_kinetic_penalty_weighs_the_ode_and_leaves_its_teacher_as_it_was(kind):
+    """``kinetic`` on a distilled preset: the ODE keeps it, the zeroth-order teacher (which order 0 refuses it for)
+    is the same run as without it, so ``--set kinetic=...`` trains, and a finished teacher serves both."""
+    cfg = dataclasses.replace(preset(kind, "quick"), kinetic=0.1)
+    cfg.check()
+    teacher = cfg.teacher_config()
+    teacher.check()
+    assert cfg.kinetic == 0.1 and teacher.kinetic == 0.0
+    assert teacher == preset(kind, "quick").teacher_config()
+    with pytest.raises(ConfigError, match="field 'kinetic' must be 0 for order 0"):
+        dataclasses.replace(teacher, kinetic=0.1).check()
+
+
 def test_the_teacher_follows_iters_and_size():
     from ndae.ode.config import configured
 
