@@ -544,7 +544,7 @@ _SVBRDF_DIRECT = dataclasses.replace(
 # diffuse that render it; the regression on the maps gives the ODE the teacher's layers (README, "Quality figures").
 # 13-15 minutes in all. With the RGB quick preset's `seeded` first frame copper_patinating's Gram fell (0.0204 ->
 # 0.0160) but the field stiffened (96 solver steps per trajectory, 19 minutes); the kinetic penalty at 0.1 kept it at
-# 21 steps and took the gain with it (README, "Four more levers").
+# 21 steps and took the gain with it, at 0.02 too (README, "Four more levers").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
     teacher_phases=_SVBRDF_TEACHER_PHASES,
