@@ -5,12 +5,18 @@ model (``--kind svbrdf``: each frame's maps optimised through the capture flash'
 
     python benchmarks/quality.py EXEMPLAR [EXEMPLAR ...] [--kind rgb|svbrdf] [--preset quick]
                                  [--seeds K [--first-seed S]] [--iters N] [--set FIELD=VALUE]...
-                                 [--framewise [--framewise-frames K]] [--out DIR] [--json]
+                                 [--framewise [--framewise-frames K]] [--samples K] [--out DIR] [--json]
+    python benchmarks/quality.py --rescore RUN [RUN ...] [--samples K] [--json]
 
 Frames are sampled at the training size (svBRDF: centre-flash renders at the exemplar size) with as many frames
 as the exemplar has, and paired with the exemplar resized to that size. ``--framewise-frames K`` optimises the
 frame-wise baseline on K frames evenly spaced in time (scored against the same K exemplar frames): Gram and SWD are
 means over frames, so K of 100 estimate them at K/100 of the cost (about 40 minutes for 100 frames at 64^2).
+
+``--samples K`` scores K sampled sequences of each run (sampling seeds 1..K) and reports each figure's mean, with
+the spread of Gram and SWD: one sequence's Gram varies by about a tenth from one sampling seed to the next, as much
+as two settings often differ. ``--rescore`` scores trained run folders instead of training (the exemplar is the one
+the run trained on).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 
 from ndae.metrics import by_time, non_straightness, realism  # noqa: E402
 from ndae.metrics.figures import COLUMNS as FIGURE_COLUMNS  # noqa: E402
-from ndae.metrics.figures import figures  # noqa: E402
+from ndae.metrics.figures import Figures, figures  # noqa: E402
 from ndae.ode.config import TrainConfig, preset, with_brdf  # noqa: E402
 from ndae.ode.exemplar import load_exemplar  # noqa: E402
 from ndae.ode.features import WeightsSource, load_features  # noqa: E402
@@ -40,6 +46,8 @@ COLUMNS = [
     *FIGURE_COLUMNS,
     ("gram", "Gram"),
     ("swd", "SWD"),
+    ("gram_std", "Gram sd"),
+    ("swd_std", "SWD sd"),
     ("non_straightness", "non-str"),
     ("solver_steps", "steps"),
     ("train_s", "train s"),
@@ -81,6 +89,46 @@ def _tag(overrides: dict) -> str:
     return "".join(f" {k}={v}" if not isinstance(v, (list, dict)) else f" {k}=..." for k, v in overrides.items())
 
 
+def mean_scores(rows: list[dict]) -> dict:
+    """The mean of several samples' scores: every number and ``gram_by_time`` part averaged, ``solver_steps`` the
+    most any sample took, ``first_frame_passes`` judged on the mean first frame; with more than one sample, the
+    spread (standard deviation) of Gram and SWD and each sample's own figures."""
+    out = {}
+    for key, value in rows[0].items():
+        values = [r[key] for r in rows]
+        if key == "solver_steps":
+            out[key] = max(values)
+        elif isinstance(value, bool):
+            continue
+        elif isinstance(value, list):
+            out[key] = np.mean(values, axis=0).tolist()
+        else:
+            out[key] = float(np.mean(values))
+    fields = {f.name for f in dataclasses.fields(Figures)}
+    out["first_frame_passes"] = Figures(**{k: out[k] for k in fields}).first_frame_passes
+    if len(rows) > 1:
+        out["samples"] = len(rows)
+        out["gram_std"], out["swd_std"] = (float(np.std([r[k] for r in rows])) for k in ("gram", "swd"))
+        keep = [k for k, _ in COLUMNS if k in rows[0]] + ["gram", "swd"]
+        out["per_sample"] = [{k: r[k] for k in dict.fromkeys(keep)} for r in rows]
+    return out
+
+
+def score_run(run: Path, features, samples: int = 1) -> tuple[dict, np.ndarray]:
+    """Sample a trained run at its training size (sampling seeds 1..samples, as many frames as its exemplar has)
+    and score every sample against the exemplar it trained on; returns the mean scores and the exemplar frames."""
+    loaded = load_run(run)
+    cfg = loaded.config
+    n = len(loaded.meta["exemplar_times"])
+    ex = load_exemplar(loaded.meta["exemplar"], cfg.size, n, cfg.t_start, cfg.t_end).frames
+    tic = time.perf_counter()
+    rows = []
+    for seed in range(1, samples + 1):
+        frames, steps = sample_images(loaded, cfg.size, frame_times(cfg, n, clock=loaded.clock), seed=seed)
+        rows.append({"solver_steps": steps, **scores(features, frames, ex)})
+    return {"sample_s": round(time.perf_counter() - tic, 1), **mean_scores(rows)}, ex
+
+
 def train_and_score(
     exemplar: str,
     kind: str,
@@ -90,6 +138,7 @@ def train_and_score(
     out: Path,
     features,
     overrides: dict | None = None,
+    samples: int = 1,
 ) -> tuple[dict, np.ndarray]:
     cfg = with_overrides(kind, preset_name, overrides or {}, seed)
     if iters:
@@ -101,11 +150,7 @@ def train_and_score(
     done = train(exemplar, run, cfg, progress=False, weights=WeightsSource.from_environ(os.environ))
     train_s = time.perf_counter() - tic
     log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
-    loaded = load_run(run)
-    n = len(loaded.meta["exemplar_times"])
-    tic = time.perf_counter()
-    frames, steps = sample_images(loaded, cfg.size, frame_times(cfg, n, clock=loaded.clock), seed=1)
-    ex = load_exemplar(exemplar, cfg.size, n, cfg.t_start, cfg.t_end).frames
+    scored, ex = score_run(run, features, samples)
     row = {
         "exemplar": Path(exemplar).stem,
         "method": f"ndae {kind} {preset_name}" + _tag(overrides or {}),
@@ -113,17 +158,41 @@ def train_and_score(
         "iters": len(log),
         "train_s": round(train_s, 1),
         "teacher_s": done["teacher"]["seconds"] if "teacher" in done else None,  # part of train_s
-        "sample_s": round(time.perf_counter() - tic, 1),
-        "solver_steps": steps,
         "steps_per_iter_last": float(np.median([r["steps"] for r in log[-50:]])),
-        **scores(features, frames, ex),
+        **scored,
     }
     return row, ex
 
 
+def rescore(runs: list[str], features, samples: int) -> list[dict]:
+    """The rows of trained run folders (each then its exemplar's static baseline, once per exemplar and size)."""
+    rows, statics = [], {}
+    for run in runs:
+        scored, ex = score_run(Path(run), features, samples)
+        meta = json.loads((Path(run) / "config.json").read_text())
+        name = Path(meta["exemplar"]).stem
+        rows.append({"exemplar": name, "method": f"run {Path(run).name}", "seed": meta.get("seed"), **scored})
+        statics.setdefault((name, ex.shape), ex)
+    for (name, _), ex in statics.items():
+        rows.append({"exemplar": name, "method": "static (frame 0 repeated)", **_static(features, ex)})
+    return rows
+
+
+def _static(features, ex: np.ndarray) -> dict:
+    return scores(features, np.repeat(ex[:1], len(ex), axis=0), ex)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("exemplars", nargs="+")
+    p.add_argument("exemplars", nargs="+", help="exemplar files (with --rescore: trained run folders)")
+    p.add_argument("--rescore", action="store_true", help="score the trained run folders given instead of training")
+    p.add_argument(
+        "--samples",
+        type=_positive,
+        default=1,
+        metavar="K",
+        help="score K sampled sequences of each run (sampling seeds 1..K) and report the means (default 1)",
+    )
     p.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     p.add_argument("--preset", default="quick")
     p.add_argument("--seeds", type=_positive, default=1, metavar="K", help="train K seeds of each exemplar")
@@ -149,11 +218,15 @@ def main() -> None:
     a = p.parse_args()
     weights = WeightsSource.from_environ(os.environ)
     features = load_features("auto", seed=0, quiet=True, weights=weights)  # one fixed feature net for every row
-    rows = []
-    for exemplar in a.exemplars:
+    if a.rescore and (a.framewise or a.set or a.iters):
+        p.error("--rescore scores trained runs: --framewise, --set and --iters do not apply")
+    rows = rescore(a.exemplars, features, a.samples) if a.rescore else []
+    for exemplar in [] if a.rescore else a.exemplars:
         ex = None
         for seed in range(a.first_seed, a.first_seed + a.seeds):
-            row, ex = train_and_score(exemplar, a.kind, a.preset, seed, a.iters, Path(a.out), features, dict(a.set))
+            row, ex = train_and_score(
+                exemplar, a.kind, a.preset, seed, a.iters, Path(a.out), features, dict(a.set), a.samples
+            )
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
         name = Path(exemplar).stem
@@ -161,7 +234,7 @@ def main() -> None:
             {
                 "exemplar": name,
                 "method": "static (frame 0 repeated)",
-                **scores(features, np.repeat(ex[:1], len(ex), axis=0), ex),
+                **_static(features, ex),
             }
         )
         if a.framewise:

@@ -358,16 +358,16 @@ _RGB_PAPER = TrainConfig(
 _RGB_DIRECT_PHASES = (PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3))
 
 # quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The ODE is distilled from a zeroth-order
-# teacher (ode.distil; the `direct` preset's schedule, 2-3 minutes): 2,200 Alg. 1 iterations (R = 11: t_S and one
-# time in each tenth of [t_S, t_E] per noise) regress its colours onto the teacher's states for the same noise, then
-# 600 on the frames at a low rate (3e-4, a fresh optimiser state) sharpen what the regression blurred. The first
-# frame is one network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the
-# seed the teacher's spots grow from (distil loss 0.031 against 0.074 with "direct" after 1,200 iterations). Trained
-# on the frames alone (400 warm-up iterations, then 3,200 with R = 6, `warmup: direct`), the state at t_S was almost
-# uniform and the process grew frame-sized forms from it: grey diagonal streaks or one frame-wide blob on
-# rusting_steel where the exemplar forms round spots, with structure figures that passed them (README, "Distilled
-# from the direct model"). Noise of std 0.5 at t_I starts the state mostly inside [0, 1]. The frames are retimed by
-# half (retime 0.5, ode/clock.py; README, "Retiming on three seeds"). About 8-11 minutes.
+# teacher (ode.distil; the `direct` preset's schedule, 2-3 minutes): 2,200 Alg. 1 iterations (R = 11: t_S and one time
+# in each tenth of [t_S, t_E] per noise) regress its colours onto the teacher's states for the same noise, then 600 on
+# the frames at a low rate (3e-4, a fresh optimiser state) sharpen what the regression blurred. The first frame is one
+# network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the seed the teacher's
+# spots grow from (distil loss 0.031 against 0.074 with "direct" after 1,200 iterations). Trained on the frames alone
+# (400 warm-up iterations, then 3,200 with R = 6, `warmup: direct`), the state at t_S was almost uniform and the process
+# grew frame-sized forms from it: grey diagonal streaks or one frame-wide blob on rusting_steel where the exemplar forms
+# round spots, with structure figures that passed them (docs/quality.md, "Distilled from the direct model"). Noise of
+# std 0.5 at t_I starts the state mostly inside [0, 1]. The frames are retimed by half (retime 0.5, ode/clock.py;
+# docs/quality.md, "Retiming on three seeds"). About 8-11 minutes.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",
@@ -391,11 +391,11 @@ _RGB_QUICK = dataclasses.replace(
 # resolution, so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then
 # Alg. 1), without a teacher. Its one-pass first frame keeps the noise in the hidden channels (warmup "seeded"): with
 # "direct" at 64^2 the process grew from an almost uniform state into one frame-sized ring of rust (time order 0.87,
-# change 0.55 on rusting_steel); seeded, the spots appear at random places (README, "Quality figures"). Its plateau
+# change 0.55 on rusting_steel); seeded, the spots appear at random places (docs/quality.md). Its plateau
 # schedule halves down to 5e-5: with quick's floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000 (Gram
 # 0.0135 against 0.0119). Started from a `direct` teacher at 64^2 (1,500 distil iterations, then 2,500 on the frames) it
 # was better on one run of three and worse on two (Gram on rusting_steel seeds 0 / 1 0.0119 -> 0.0103, 0.0100 -> 0.0149;
-# melting_honey 0.0067 -> 0.0085): not adopted (README, "Quality figures"). A cosine rate over the Alg. 1 phase
+# melting_honey 0.0067 -> 0.0085): not adopted (docs/quality.md). A cosine rate over the Alg. 1 phase
 # (``decay=4500``) instead of the plateau schedule: better on one run of three (Gram 0.0126 -> 0.0117 on rusting_steel
 # seed 0, melting_honey 0.0067 -> 0.0103), not adopted either.
 _RGB_LONG = dataclasses.replace(
@@ -408,7 +408,7 @@ _RGB_LONG = dataclasses.replace(
     plateau_patience=300,
     checkpoint_every=50,
     warmup="seeded",
-    retime=0.0,  # retimed by half, the long preset's mean Gram did not move (0.0119 -> 0.0118; README, "Retiming")
+    retime=0.0,  # retimed by half, the long preset's mean Gram did not move (0.0119 -> 0.0118; docs/quality.md)
 )
 
 # direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time
@@ -463,11 +463,11 @@ _SVBRDF_TEACHER_PHASES = (
 # the `direct` preset's: the same with a longer whole-frame phase (3,480 crop iterations, then 1,200 whole-frame ones).
 # Only a whole frame shows the layout the texture sits in (the flash's streak, a band of patina), which copper keeps
 # filling in late in its process: with 600 the direct map's last frame was closest to the exemplar's at 0.63 of the
-# time, with 1,200 at 0.84 (README, "Where the svBRDF gap is"). On the six dataset runs (three exemplars, two seeds)
-# Gram 0.0092 -> 0.0068 on average (copper_patinating 0.0150 -> 0.0078, honeycomb_melting seed 1 0.0098 -> 0.0033;
-# higher on both watercolor_painting seeds, 0.0066 -> 0.0078, 0.0085 -> 0.0099), the colour path lower on five of six,
-# in 236-325 s instead of 277-350 s. Only the whole frame (4,400 iterations) lost the time order (0.76 on copper). As
-# the quick preset's teacher it made the distilled ODE better on copper (Gram 0.0204 -> 0.0143) and cost
+# time, with 1,200 at 0.84 (docs/quality.md, "Where the svBRDF gap is"). On the six dataset runs (three exemplars, two
+# seeds) Gram 0.0092 -> 0.0068 on average (copper_patinating 0.0150 -> 0.0078, honeycomb_melting seed 1 0.0098 ->
+# 0.0033; higher on both watercolor_painting seeds, 0.0066 -> 0.0078, 0.0085 -> 0.0099), the colour path lower on five
+# of six, in 236-325 s instead of 277-350 s. Only the whole frame (4,400 iterations) lost the time order (0.76 on
+# copper). As the quick preset's teacher it made the distilled ODE better on copper (Gram 0.0204 -> 0.0143) and cost
 # honeycomb_melting its time order (0.93 -> 0.84), so the teacher keeps the schedule above.
 _SVBRDF_DIRECT_PHASES = (
     _SVBRDF_TEACHER_PHASES[0],
@@ -478,10 +478,10 @@ _SVBRDF_DIRECT_PHASES = (
 # the svBRDF settings sized for 2 CPU cores (the quick, direct and long presets'): 64^2 frames, 32^2 crops, 4 crops or
 # shuffles, widths 16/32; as for RGB the first frame is the network's output at t_I (warmup "direct") and noise of std
 # 0.5 at t_I starts the maps mostly in range. Its phases train the ODE on the frames, coarse to fine: 2,400 local
-# iterations on crops, then 600 on the whole frame (3.5x a crop iteration's cost), from 5e-4 again (at the crops'
-# floor honeycomb_melting's melt lagged), the mean-colour term on both (the quick preset before its teacher: README,
-# "Quality figures"). The learning-rate floor stays at 1e-4: 2.5e-4 (the RGB quick preset's) lowered Gram on five of
-# the six dataset runs but gave the bundled copper exemplar, the demo's, a pixel grid and time order 0.74.
+# iterations on crops, then 600 on the whole frame (3.5x a crop iteration's cost), from 5e-4 again (at the crops' floor
+# honeycomb_melting's melt lagged), the mean-colour term on both (the quick preset before its teacher: docs/quality.md,
+# "A higher learning-rate floor"). The learning-rate floor stays at 1e-4: 2.5e-4 (the RGB quick preset's) lowered Gram
+# on five of the six dataset runs but gave the bundled copper exemplar, the demo's, a pixel grid and time order 0.74.
 _SVBRDF_SMALL = dataclasses.replace(
     _SVBRDF_PAPER,
     preset="quick",
@@ -507,7 +507,7 @@ _SVBRDF_SMALL = dataclasses.replace(
 # long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
 # first frame and a third network level, so the receptive field keeps its size relative to the texture; trained on
 # the frames, coarse to fine as above, its last 600 local iterations on the whole 128^2 frame (3.4x a crop
-# iteration's cost). About an hour on 2 cores (README, "Quality figures"). Distilled from a zeroth-order teacher at
+# iteration's cost). About an hour on 2 cores (docs/quality.md). Distilled from a zeroth-order teacher at
 # 128^2 (the `direct` schedule, then 3,850 distil iterations: 55 minutes) it was worse on copper_patinating (structure
 # 0.68, Gram 0.0161 -> 0.0199): the regression blurred the teacher's patches, which score as this preset does.
 _SVBRDF_LONG = dataclasses.replace(
@@ -541,10 +541,10 @@ _SVBRDF_DIRECT = dataclasses.replace(
 # [t_S, t_E] per noise) regress the ODE's maps and height onto the teacher's states, at 1e-3 and halving on plateaus.
 # Trained on the frames (the phases above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its
 # melted honey a near-mirror whose glints hold all of its blue, where the direct map finds a rough specular and a
-# diffuse that render it; the regression on the maps gives the ODE the teacher's layers (README, "Quality figures").
+# diffuse that render it; the regression on the maps gives the ODE the teacher's layers (docs/quality.md).
 # 13-15 minutes in all. With the RGB quick preset's `seeded` first frame copper_patinating's Gram fell (0.0204 ->
 # 0.0160) but the field stiffened (96 solver steps per trajectory, 19 minutes); the kinetic penalty at 0.1 kept it at
-# 21 steps and took the gain with it, at 0.02 too (README, "Four more levers").
+# 21 steps and took the gain with it, at 0.02 too (docs/quality.md, "Four more levers").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
     teacher_phases=_SVBRDF_TEACHER_PHASES,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import quality  # noqa: E402
 import relight  # noqa: E402
 
 from ndae.export.outdir import MARKER, OutputError  # noqa: E402
@@ -72,3 +73,48 @@ def test_relight_refuses_a_users_folder_or_file_of_its_names_and_removes_nothing
         relight.fresh_folders(tmp_path)
     assert target.read_text() == "mine"
     assert (tmp_path / "truth" / "old" / "stale.json").exists()  # checked before anything is removed
+
+
+def test_quality_means_every_figure_over_samples_and_keeps_the_spread():
+    def row(gram, p0, g0, steps):
+        figures = dict(time_order=1.0, structure=0.5, first_patch=p0, first_gradient_ratio=g0, change=1.0)
+        return dict(
+            figures,
+            colour_path=0.2,
+            first_frame_passes=True,
+            gram=gram,
+            swd=2 * gram,
+            gram_by_time=[gram, 3 * gram],
+            non_straightness=0.1,
+            solver_steps=steps,
+        )
+
+    one = quality.mean_scores([row(0.01, 0.2, 1.2, 20)])
+    assert one["gram"] == 0.01 and one["solver_steps"] == 20 and "gram_std" not in one and "samples" not in one
+    # the first frame passes on each sample (gradient ratios 1.2 and 1.4), and so on their mean (1.3)
+    two = quality.mean_scores([row(0.01, 0.2, 1.2, 20), row(0.03, 0.4, 1.4, 26)])
+    assert two["samples"] == 2 and two["solver_steps"] == 26  # the most any sample took
+    assert two["gram"] == pytest.approx(0.02) and two["swd"] == pytest.approx(0.04)
+    assert two["gram_std"] == pytest.approx(0.01) and two["swd_std"] == pytest.approx(0.02)
+    assert two["first_patch"] == pytest.approx(0.3) and two["gram_by_time"] == pytest.approx([0.02, 0.06])
+    assert two["first_frame_passes"] is True
+    assert [s["gram"] for s in two["per_sample"]] == [0.01, 0.03]
+    # judged on the mean: ratios 1.2 and 2.0 average to 1.6, outside [0.5, 1.5], whatever the samples said
+    assert quality.mean_scores([row(0.01, 0.2, 1.2, 20), row(0.01, 0.2, 2.0, 20)])["first_frame_passes"] is False
+
+
+def test_quality_rescores_a_run_as_the_mean_of_its_samples(trained_run):
+    from ndae.ode.features import load_features
+
+    run, _ = trained_run
+    features = load_features("random", seed=0, quiet=True)
+    first, ex = quality.score_run(run, features, samples=1)
+    both, ex2 = quality.score_run(run, features, samples=2)
+    assert np.array_equal(ex, ex2) and ex.shape[1:3] == (16, 16)
+    assert both["per_sample"][0]["gram"] == pytest.approx(first["gram"])  # sampling seed 1 comes first
+    second = both["per_sample"][1]["gram"]
+    assert second != pytest.approx(first["gram"], rel=1e-6)  # another noise, another sequence
+    assert both["gram"] == pytest.approx((first["gram"] + second) / 2)
+    rows = quality.rescore([str(run), str(run)], features, samples=1)
+    assert [r["method"] for r in rows] == [f"run {run.name}"] * 2 + ["static (frame 0 repeated)"]
+    assert rows[0]["gram"] == pytest.approx(first["gram"]) and rows[2]["change"] == 0.0

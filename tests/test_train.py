@@ -102,7 +102,8 @@ def test_decay_needs_the_phase_rate_and_scales_with_the_phase():
     base = preset("rgb", "long")
     with pytest.raises(ConfigError, match=r"phases\[1\]\.decay"):
         dataclasses.replace(base, phases=(base.phases[0], PhaseConfig("global", 10, 6, decay=10))).check()
-    cfg = dataclasses.replace(base, phases=(base.phases[0], dataclasses.replace(base.phases[1], decay=4500)))
+    cosine = PhaseConfig("global", 4500, 6, lr=1e-3, decay=4500)  # 500 + 4,500 iterations, the decay over the second
+    cfg = dataclasses.replace(base, phases=(dataclasses.replace(base.phases[0], iters=500), cosine))
     assert [p.decay for p in cfg.with_iters(2500).phases] == [0, 2250]
     assert cfg.extended_to(cfg.iters + 500).phases[1].decay == 4500  # the iterations past it stay at the floor
 
