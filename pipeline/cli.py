@@ -189,7 +189,7 @@ def _add_train(sub, shared) -> None:
         metavar="SHARE",
         help="spread the frames over the run's time by how much they change as well as by their own times (e.g. "
         "0.5: half and half; for time-lapses that change in bursts); sampled sequences keep the exemplar's timing "
-        "(default: the preset's: 0.5 for RGB quick unless --keyframes / --until, else 0)",
+        "(default: the preset's: 0.5 for RGB quick and long unless --keyframes / --until, else 0)",
     )
     t.add_argument(
         "--resume",

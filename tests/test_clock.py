@@ -102,12 +102,13 @@ def test_a_retimed_run_samples_and_evaluates_in_the_exemplar_clock(trained_run, 
     np.testing.assert_allclose([f["time"] for f in view["frames"]], own, atol=1e-5)
 
 
-def test_the_quick_preset_retimes_unless_the_frames_are_held_out():
-    """RGB quick retimes by half; key frames or ``until`` (which need the frames' own times) turn the preset's
+def test_the_rgb_quick_and_long_presets_retime_unless_the_frames_are_held_out():
+    """RGB quick and long retime by half; key frames or ``until`` (which need the frames' own times) turn the preset's
     retiming off, and asking for it with them is refused."""
     from ndae.ode.config import configured
 
-    assert configured("rgb", "quick").retime == 0.5 and configured("rgb", "long").retime == 0.0
+    assert configured("rgb", "quick").retime == 0.5 and configured("rgb", "long").retime == 0.5
+    assert configured("rgb", "long", keyframes=9).retime == 0.0 and configured("svbrdf", "long").retime == 0.0
     assert configured("rgb", "quick", keyframes=5).retime == 0.0 and configured("rgb", "quick", until=0.6).retime == 0.0
     assert configured("rgb", "quick", retime=0.25).retime == 0.25 and configured("svbrdf", "quick").retime == 0.0
     assert configured("rgb", "paper").retime == 0.0 and configured("rgb", "direct").retime == 0.0

@@ -308,5 +308,5 @@ def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
     assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
     assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
     assert kind == "svbrdf" or long.iters > quick.iters
-    same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops")
+    same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops", "retime")
     assert all(getattr(long, f) == getattr(quick, f) for f in same)
