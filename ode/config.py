@@ -61,7 +61,8 @@ def _typed(tp: Any, v: Any, name: str) -> Any:
     raise ConfigError(f"field '{name}' must be {kind}, got {v!r}"[:200])
 
 
-# the svBRDF local loss's term weights: config fields that a phase may also set for itself
+# the loss terms' weights (the svBRDF local loss's; the RGB loss has the mean colour's): config fields that a phase
+# may also set for itself
 LOSS_WEIGHTS = (
     "colour_weight",
     "palette_weight",
@@ -88,8 +89,8 @@ class PhaseConfig:
     # grow from phase to phase (coarse to fine)
     crop: int = 0
     crops: int = 0
-    # svBRDF local loss: this phase's mean-colour, palette, relief, highlight, tint and specular weights (None: the
-    # config's), so a term can weigh in one phase only (e.g. on whole frames and not on crops)
+    # this phase's mean-colour weight and (svBRDF local loss) palette, relief, highlight, tint and specular weights
+    # (None: the config's), so a term can weigh in one phase only (e.g. on whole frames and not on crops)
     colour_weight: float | None = None
     palette_weight: float | None = None
     relief_weight: float | None = None
@@ -140,7 +141,7 @@ class TrainConfig:
     crops: int = 36
     brdf: str = "anisotropic"  # or "isotropic" (one roughness channel; the latent has one channel less)
     height_weight: float = 1.0  # init phase: weight of the squared penalty pulling the height map to zero
-    colour_weight: float = 0.0  # local phase: weight of the mean-colour term per crop (losses.mean_colour); 0: paper
+    colour_weight: float = 0.0  # weight of the mean-colour term (losses.mean_colour; svBRDF: per crop); 0: paper
     palette_weight: float = 0.0  # local phase: weight of the SWD of the crop's colours (losses.palette); 0: paper
     relief_weight: float = 0.0  # local phase: weight of the height's mean squared slope (glints); 0: paper
     highlight_weight: float = 0.0  # local phase: weight of the render's brightness over the crop's brightest

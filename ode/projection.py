@@ -106,11 +106,13 @@ class Variant(eqx.Module):
 
 
 class RGBVariant(Variant):
-    """C = 3 + 9 channels; image = first 3 channels mapped from [-1, 1] to [0, 1]; global texture loss."""
+    """C = 3 + 9 channels; image = first 3 channels mapped from [-1, 1] to [0, 1]; global texture loss (plus
+    ``colour_weight`` times the mean-colour term against the frame: 0, the paper's)."""
 
     features: FeatureNet | None
     distance: str = eqx.field(static=True, default="swd")
     penalty_weight: float = eqx.field(static=True, default=100.0)
+    colour_weight: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="rgb")
     phases: ClassVar[tuple[str, ...]] = ("global", "distil")
@@ -119,14 +121,21 @@ class RGBVariant(Variant):
 
     @classmethod
     def from_config(cls, cfg, features: FeatureNet | None) -> RGBVariant:
-        return cls(features, distance=cfg.distance, penalty_weight=cfg.penalty_weight, noise_std=cfg.noise_std)
+        return cls(
+            features,
+            distance=cfg.distance,
+            penalty_weight=cfg.penalty_weight,
+            colour_weight=cfg.colour_weight,
+            noise_std=cfg.noise_std,
+        )
 
     @classmethod
     def check_config(cls, cfg) -> None:
-        """As every variant's, and no weight of a local-loss term (``LOSS_WEIGHTS``: the svBRDF local loss's) and no
+        """As every variant's, and no weight of an svBRDF loss term (``LOSS_WEIGHTS`` but the mean colour's) and no
         vignetting, flash intensity, supersampling or roughness floor (the flash render's)."""
         super().check_config(cfg)
-        for name in (*LOSS_WEIGHTS, "vignetting", "roughness_min"):
+        svbrdf_terms = [n for n in LOSS_WEIGHTS if n != "colour_weight"]
+        for name in (*svbrdf_terms, "vignetting", "roughness_min"):
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
         for name in ("intensity_init", "supersample"):
@@ -158,7 +167,11 @@ class RGBVariant(Variant):
             return distil(z, target)
         if phase != "global":
             raise ValueError(f"RGB variant has no '{phase}' loss")
-        return self.image_loss(self.appearance(model, z), self.features(target), key)
+        image = self.appearance(model, z)
+        loss = self.image_loss(image, self.features(target), key)
+        if self.colour_weight:
+            loss = loss + self.colour_weight * mean_colour(image, target)
+        return loss
 
     def image_loss(self, image: Float[Array, "h w 3"], target_features: list, key) -> Float[Array, ""]:
         """Texture distance of an image to a target's features + the out-of-range penalty (also the frame-wise

@@ -93,3 +93,16 @@ def test_highlight_is_the_squared_excess_of_brightness_over_the_targets_brightes
     assert float(highlight(jnp.full((8, 8, 3), 0.2).at[..., 2].set(0.9), y)) == 0.0  # a colour, not a glint
     glint = jnp.full((8, 8, 3), 0.3).at[3, 3].set(1.0)  # one white pixel, 0.4 brighter than the brightest
     assert float(highlight(glint, y)) == pytest.approx(0.16 / 64, rel=1e-5)
+
+
+def test_the_rgb_loss_adds_the_mean_colour_term_at_its_weight():
+    from ndae.ode.features import random_multiscale
+    from ndae.ode.projection import Model, RGBVariant
+
+    feats = random_multiscale(min_size=4)
+    target = jax.random.uniform(jax.random.PRNGKey(0), (16, 16, 3), minval=0.2, maxval=0.8)
+    z = jnp.concatenate([(target + jnp.array([0.1, -0.05, 0.0])) * 2.0 - 1.0, jnp.zeros((16, 16, 9))], axis=-1)
+    key, model = jax.random.PRNGKey(1), Model(None, {})
+    paper = RGBVariant(feats).loss("global", model, z, target, key)
+    weighted = RGBVariant(feats, colour_weight=2.0).loss("global", model, z, target, key)
+    np.testing.assert_allclose(weighted - paper, 2.0 * (0.1**2 + 0.05**2), rtol=1e-4)

@@ -255,6 +255,9 @@ def test_config_checks_and_isotropic_preset():
         with_brdf(preset("rgb", "quick"), "isotropic")
     assert "colour_weight" in LOSS_WEIGHTS and "specular_weight" in LOSS_WEIGHTS
     for name in LOSS_WEIGHTS:
+        if name == "colour_weight":  # the RGB loss has the mean-colour term too
+            dataclasses.replace(preset("rgb", "quick"), **{name: 1.0}).check()
+            continue
         with pytest.raises(ValueError, match=f"field '{name}' applies to --kind svbrdf only"):
             dataclasses.replace(preset("rgb", "quick"), **{name: 1.0}).check()
     every = {n: 1.0 for n in LOSS_WEIGHTS}
@@ -433,6 +436,9 @@ def test_a_phase_can_set_its_own_loss_weights():
     rgb = preset("rgb", "quick")
     with pytest.raises(ConfigError, match="'relief_weight' applies to --kind svbrdf only"):
         dataclasses.replace(rgb, phases=(dataclasses.replace(rgb.phases[0], relief_weight=0.1),)).check()
+    coloured = dataclasses.replace(rgb, phases=(rgb.phases[0], dataclasses.replace(rgb.phases[1], colour_weight=0.5)))
+    coloured.check()  # the RGB loss has the mean-colour term, in one phase as in every one
+    assert [make_variant(coloured.at_phase(p), None).colour_weight for p in coloured.phases] == [0.0, 0.5]
 
 
 def test_iters_scale_every_phase_and_keep_each_one():
