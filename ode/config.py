@@ -390,28 +390,21 @@ _RGB_QUICK = dataclasses.replace(
 
 # long: for a CPU left running for about an hour: the quick preset's network and losses at 64^2, twice the resolution,
 # so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then 7,000 Alg. 1
-# iterations, the last 1,500 with the mean-colour term), without a teacher, the frames retimed by half as quick's. Its
-# one-pass first frame keeps the noise in the hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew
-# from an almost uniform state into one frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel);
-# seeded, the spots appear at random places (docs/quality.md). Its plateau schedule halves down to 5e-5: with quick's
-# floor of 2.5e-4 the loss stopped falling at iteration 2,250 of 5,000. With 4,500 Alg. 1 iterations on the frames' own
-# times it was not better than quick on rusting_steel (Gram 0.0119 for both); 2,500 more, retimed by half: Gram 0.0106
-# against quick's 0.0130, SWD 0.0365 against 0.0379, both means of six sampled sequences; on melting_honey the colour
-# path paid for it (0.15 -> 0.20; docs/quality.md, "The RGB long preset at 7,500 iterations"). The mean-colour term in
-# the last 1,500 iterations (at the floor rate) brought it back (0.14) and lowered honey's Gram (0.0086 -> 0.0061),
-# where on every iteration it cost Gram on both exemplars (docs/quality.md, "The mean-colour term in the last 1,500
-# iterations"). A `direct` teacher at 64^2 and a cosine rate were each better on one run of three and worse on two
-# (docs/quality.md).
+# iterations), without a teacher, the frames retimed by half as quick's. Its one-pass first frame keeps the noise in the
+# hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew from an almost uniform state into one
+# frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded, the spots appear at random places
+# (docs/quality.md). Its plateau schedule halves down to 5e-5: with quick's floor of 2.5e-4 the loss stopped falling at
+# iteration 2,250 of 5,000. With 4,500 Alg. 1 iterations on the frames' own times it was not better than quick on
+# rusting_steel (Gram 0.0119 for both); 2,500 more, retimed by half: Gram 0.0106 against quick's 0.0130, SWD 0.0365
+# against 0.0379, both means of six sampled sequences; on melting_honey the colour path pays for it (0.15 -> 0.20;
+# docs/quality.md, "The RGB long preset at 7,500 iterations"). A `direct` teacher at 64^2 and a cosine rate were each
+# better on one run of three and worse on two (docs/quality.md).
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
     size=64,
     teacher_phases=(),
-    phases=(
-        PhaseConfig("global", 500, 1, lr=3e-3),
-        PhaseConfig("global", 5500, 6, lr=1e-3),
-        PhaseConfig("global", 1500, 6, colour_weight=1.0),
-    ),
+    phases=(PhaseConfig("global", 500, 1, lr=3e-3), PhaseConfig("global", 7000, 6, lr=1e-3)),
     lr_min=5e-5,
     plateau_patience=300,
     checkpoint_every=50,

@@ -303,15 +303,10 @@ def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
     assert VARIANTS[kind].ode_size(long) % long.unet.multiple == 0
     assert long.warmup == "seeded" and quick.warmup == {"rgb": "seeded", "svbrdf": "direct"}[kind]
     assert long.order == quick.order == 1
-    # the long ODE trains on the frames, on the schedule of the quick preset's teacher (svBRDF: whole frames last;
-    # RGB: then a last phase that adds the mean-colour term)
-    recipe, own = quick.teacher_phases, long.phases
-    if kind == "rgb":
-        *own, last = own
-        assert last.loss == "global" and last.colour_weight == 1.0 and last.lr is None  # at the schedule's rate
-        assert all(long.at_phase(p).colour_weight == 0 for p in own) and long.at_phase(last).colour_weight == 1.0
-    assert [p.loss for p in own] == [p.loss for p in recipe] and not long.teacher_phases
-    assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in own]
+    # the long ODE trains on the frames, on the schedule of the quick preset's teacher (svBRDF: whole frames last)
+    recipe = quick.teacher_phases
+    assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
+    assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
     assert kind == "svbrdf" or long.iters > quick.iters
     same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops", "retime")
     assert all(getattr(long, f) == getattr(quick, f) for f in same)
