@@ -15,8 +15,10 @@ means over frames, so K of 100 estimate them at K/100 of the cost (about 40 minu
 
 ``--samples K`` scores K sampled sequences of each run (sampling seeds 1..K) and reports each figure's mean, with
 the spread of Gram and SWD: one sequence's Gram varies by about a tenth from one sampling seed to the next, as much
-as two settings often differ. ``--rescore`` scores trained run folders instead of training (the exemplar is the one
-the run trained on).
+as two settings often differ. ``--seeds K`` (K > 1) adds a row of each figure's mean over the K training seeds, with
+Gram's and SWD's spread across them and the wall-time spread: a training seed moves Gram by more than a sampling
+seed does (melting_honey's long preset: by a third). ``--rescore`` scores trained run folders instead of training
+(the exemplar is the one the run trained on).
 """
 
 from __future__ import annotations
@@ -114,6 +116,35 @@ def mean_scores(rows: list[dict]) -> dict:
     return out
 
 
+def seed_mean(rows: list[dict]) -> dict:
+    """Several training seeds' rows of one exemplar and method as one row: each figure's mean over the seeds (each
+    seed's own row may already be a mean over samples), the spread (standard deviation) of Gram and SWD across the
+    seeds, the most solver steps any seed took and the wall-time spread (slowest over fastest run): a training seed
+    moves Gram by more than most settings do, so presets are compared on these rows."""
+
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    skip = {"seed", "samples", "gram_std", "swd_std"}
+    kept = [
+        {k: v for k, v in r.items() if k not in skip and (number(v) or (isinstance(v, list) and all(map(number, v))))}
+        for r in rows
+    ]
+    out = mean_scores(kept)
+    seeds = [r["seed"] for r in rows]
+    out["per_seed"] = [{"seed": s, **one} for s, one in zip(seeds, out.pop("per_sample", []))]
+    out.pop("samples", None)
+    times = [r["train_s"] for r in rows if r.get("train_s")]
+    return {
+        "exemplar": rows[0]["exemplar"],
+        "method": f"{rows[0]['method']}, mean of {len(rows)} seeds (Gram / SWD sd across seeds)",
+        "seed": f"{min(seeds)}-{max(seeds)}",
+        "seeds": len(rows),
+        **out,
+        **({"train_spread": round(max(times) / min(times), 3)} if len(times) == len(rows) else {}),
+    }
+
+
 def score_run(run: Path, features, samples: int = 1) -> tuple[dict, np.ndarray]:
     """Sample a trained run at its training size (sampling seeds 1..samples, as many frames as its exemplar has)
     and score every sample against the exemplar it trained on; returns the mean scores and the exemplar frames."""
@@ -195,7 +226,13 @@ def main() -> None:
     )
     p.add_argument("--kind", choices=["rgb", "svbrdf"], default="rgb")
     p.add_argument("--preset", default="quick")
-    p.add_argument("--seeds", type=_positive, default=1, metavar="K", help="train K seeds of each exemplar")
+    p.add_argument(
+        "--seeds",
+        type=_positive,
+        default=1,
+        metavar="K",
+        help="train K seeds of each exemplar (K > 1: and a row of their means)",
+    )
     p.add_argument("--first-seed", type=int, default=0, metavar="S", help="the first of them (default 0)")
     p.add_argument("--iters", type=int, help="override the preset's iteration count")
     p.add_argument(
@@ -229,6 +266,8 @@ def main() -> None:
             )
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
+        if a.seeds > 1:
+            rows.append(seed_mean(rows[-a.seeds :]))
         name = Path(exemplar).stem
         rows.append(
             {

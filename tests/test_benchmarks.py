@@ -118,3 +118,36 @@ def test_quality_rescores_a_run_as_the_mean_of_its_samples(trained_run):
     rows = quality.rescore([str(run), str(run)], features, samples=1)
     assert [r["method"] for r in rows] == [f"run {run.name}"] * 2 + ["static (frame 0 repeated)"]
     assert rows[0]["gram"] == pytest.approx(first["gram"]) and rows[2]["change"] == 0.0
+
+
+def test_quality_means_seeds_into_one_row_with_their_spread():
+    def row(seed, gram, change, train_s, steps):
+        per = dict(time_order=1.0, structure=0.9, first_patch=0.1, first_gradient_ratio=1.0, change=change)
+        return dict(
+            exemplar="rusting_steel",
+            method="ndae rgb long",
+            seed=seed,
+            iters=7500,
+            train_s=train_s,
+            teacher_s=None,
+            **per,
+            colour_path=0.2,
+            first_frame_passes=True,
+            gram=gram,
+            swd=2 * gram,
+            gram_std=0.5,  # across samples: not a figure to average
+            samples=6,
+            per_sample=[{"gram": gram}],
+            gram_by_time=[gram, 2 * gram],
+            solver_steps=steps,
+        )
+
+    mean = quality.seed_mean([row(1, 0.01, 0.7, 2000.0, 20), row(2, 0.03, 0.9, 3000.0, 26)])
+    assert mean["exemplar"] == "rusting_steel" and mean["seed"] == "1-2" and mean["seeds"] == 2
+    assert mean["method"].startswith("ndae rgb long, mean of 2 seeds")
+    assert mean["gram"] == pytest.approx(0.02) and mean["change"] == pytest.approx(0.8)
+    assert mean["gram_std"] == pytest.approx(0.01) and mean["swd_std"] == pytest.approx(0.02)  # across the seeds
+    assert mean["gram_by_time"] == pytest.approx([0.02, 0.04]) and mean["solver_steps"] == 26
+    assert mean["train_s"] == pytest.approx(2500.0) and mean["train_spread"] == pytest.approx(1.5)
+    assert [s["seed"] for s in mean["per_seed"]] == [1, 2] and mean["per_seed"][1]["gram"] == pytest.approx(0.03)
+    assert "samples" not in mean and "teacher_s" not in mean and mean["first_frame_passes"] is True
