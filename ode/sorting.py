@@ -8,6 +8,12 @@ feature pyramid sorts about 2 million values per image, so the sorts were most o
 
 Same mathematics: the forward value is the sorted array; the backward pass sends each cotangent entry back to the
 position its value came from, the derivative of ``jnp.sort``.
+
+Why ``buffer_callback`` and not ``jax.pure_callback``: a pure callback receives its operands ``device_put`` back onto
+the CPU device, and reading one of several MiB waits for a copy that XLA queues on its own CPU thread pool. In a
+process that may use one CPU (``taskset``, a one-core container, a batch scheduler's one-CPU slot) that pool's one
+thread is the one running the callback, so the first whole-trajectory evaluation at 64^2 waited forever
+(``tests/test_fast_paths.py`` runs it on one core). ``buffer_callback`` hands the callback XLA's own buffers.
 """
 
 from __future__ import annotations
@@ -15,19 +21,23 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental.buffer_callback import buffer_callback
 from jaxtyping import Array, Float, Int
 
 
-def _host_sort(x) -> np.ndarray:
-    return np.sort(np.asarray(x), axis=-1)
+def _sort_into(ctx, out, x) -> None:
+    """``out`` = ``x`` sorted along its last axis (in place: one copy, then NumPy's in-place sort)."""
+    sorted_x = np.asarray(out)
+    sorted_x[...] = np.asarray(x)
+    sorted_x.sort(axis=-1)
 
 
-def _host_sort_with_order(x) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted rows and, for each sorted entry, the index it came from. (``x`` may arrive as a jax Array: convert it,
-    since indexing one here would call back into jax and deadlock.)"""
+def _sort_with_order_into(ctx, out, x) -> None:
+    """``out`` = (sorted rows, for each sorted entry the index it came from)."""
+    sorted_x, order = (np.asarray(o) for o in out)
     x = np.asarray(x)
-    order = np.argsort(x, axis=-1).astype(np.int32)
-    return np.take_along_axis(x, order, axis=-1), order
+    order[...] = np.argsort(x, axis=-1)
+    sorted_x[...] = np.take_along_axis(x, order, axis=-1)
 
 
 def _shape(x, dtype=None):
@@ -36,13 +46,13 @@ def _shape(x, dtype=None):
 
 @jax.custom_vjp
 def _sort_last_cpu(x: Float[Array, "... n"]) -> Float[Array, "... n"]:
-    return jax.pure_callback(_host_sort, _shape(x), x, vmap_method="expand_dims")
+    return buffer_callback(_sort_into, _shape(x), vmap_method="expand_dims")(x)
 
 
 def _fwd(x):
-    sorted_x, order = jax.pure_callback(
-        _host_sort_with_order, (_shape(x), _shape(x, jnp.int32)), x, vmap_method="expand_dims"
-    )
+    sorted_x, order = buffer_callback(
+        _sort_with_order_into, (_shape(x), _shape(x, jnp.int32)), vmap_method="expand_dims"
+    )(x)
     return sorted_x, order
 
 

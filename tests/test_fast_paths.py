@@ -1,12 +1,16 @@
 """The CPU fast paths (issue: performance) compute exactly what the straightforward code computes.
 
 Each fast path has a plain reference here: the NumPy-callback sort against ``jnp.sort`` (values and gradients,
-jitted and vmapped, ties included), and the whole SWD texture loss (VGG-19-shaped and fallback features, which use
-the custom-VJP convolution) against the same loss written with ``jnp.sort`` and XLA's own convolution and autodiff.
+jitted and vmapped, ties included, and a large array on one core), and the whole SWD texture loss (VGG-19-shaped and
+fallback features, which use the custom-VJP convolution) against the same loss written with ``jnp.sort`` and XLA's
+own convolution and autodiff.
 The convolution itself is compared with autodiff in test_unet.py.
 """
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +52,24 @@ def test_sort_ties_give_a_valid_gradient():
     ours = np.asarray(jax.grad(lambda x: jnp.sum(sort_last(x) * g))(x))[0]
     # sorted = [0, 0, 1, 1, 2]: the two zeros share cotangents 1, 2; the ones 3, 4; the two gets 5
     assert sorted(ours[[1, 3]]) == [1.0, 2.0] and sorted(ours[[0, 2]]) == [3.0, 4.0] and ours[4] == 5.0
+
+
+_ONE_CORE_SORT = """
+import os
+os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # before jax sizes its CPU thread pool
+import jax, jax.numpy as jnp
+from ndae.ode.sorting import sort_last
+x = jax.random.normal(jax.random.PRNGKey(0), (64, 65536))  # 16 MiB: pure_callback's operand copy went async
+print(bool((jax.jit(lambda x: sort_last(2 * x))(x) == jnp.sort(2 * x, axis=-1)).all()))
+print(bool((jax.jit(jax.vmap(sort_last))(x[None]) == jnp.sort(x, axis=-1)[None]).all()))
+"""
+
+
+def test_sort_of_a_large_array_finishes_on_one_core():
+    """A process that may use one CPU sorts a 16 MiB array through the callback (pure_callback waited forever)."""
+    done = subprocess.run([sys.executable, "-c", _ONE_CORE_SORT], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["True", "True"]
 
 
 @pytest.fixture
