@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 from ndae.renderer.brdf import ALPHA_MIN  # the same clamp as the JAX renderer
+from ndae.scenes.variants import exr_worker
 
 P_SPEC_RANGE = (0.1, 0.9)
 _REGISTERED: set[str] = set()
@@ -33,6 +34,7 @@ def register(variant: str | None = None) -> str:
     if variant is not None:
         mi.set_variant(variant)
     variant = mi.variant()
+    exr_worker()  # the scenes it goes into may read EXR textures and envmaps
     if variant not in _REGISTERED:
         cls = _bsdf_class()  # a subclass of this variant's mi.BSDF, built once per variant
         mi.register_bsdf("ndae", lambda props: cls(props))

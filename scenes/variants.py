@@ -22,6 +22,7 @@ def pick_variant(requested: str | None = None, quiet: bool = False) -> str:
             _probe(mi)
         except Exception as e:
             raise ValueError(f"Mitsuba variant '{requested}' does not work here ({str(e).splitlines()[0]})") from None
+        exr_worker()
         return requested
     for v in DEFAULT_ORDER:
         if v not in mi.variants():
@@ -29,6 +30,7 @@ def pick_variant(requested: str | None = None, quiet: bool = False) -> str:
         try:
             mi.set_variant(v)
             _probe(mi)
+            exr_worker()
             return v
         except Exception as e:  # drjit raises when it finds no usable libLLVM
             if not quiet:
@@ -46,3 +48,14 @@ def _probe(mi) -> None:
 
     x = mi.Float(1.0) + 1.0
     dr.eval(x)
+
+
+def exr_worker() -> None:
+    """Give Dr.Jit's thread pool at least two threads. Mitsuba reads and writes EXR files (``mi.Bitmap``: envmaps,
+    textures) through OpenEXR's thread pool, sized from that one, and with a single thread (a process allowed one
+    CPU: ``taskset``, a one-core container or batch-scheduler slot) it waits forever for a worker it does not have
+    (mitsuba-renderer/mitsuba3#21)."""
+    import drjit as dr
+
+    if dr.thread_count() < 2:
+        dr.set_thread_count(2)

@@ -77,7 +77,10 @@ def main() -> None:
     a = p.parse_args()
     import mitsuba as mi
 
+    from ndae.scenes.variants import exr_worker
+
     mi.set_variant("scalar_rgb")
+    exr_worker()  # mi.Bitmap.write of the sky's EXR waits forever on a one-thread pool
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     vase().export(out / "vase.obj")

@@ -4,6 +4,8 @@ an environment map, the `--mitsuba-xml` fragment, and the time schedule of `ndae
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -235,3 +237,23 @@ def test_mitsuba_xml_fragment_renders_as_the_python_path(svbrdf_run, variant, tm
         np.testing.assert_allclose(xml, python, rtol=1e-4, atol=1e-6)
     frame0 = np.asarray(mi.render(mi.load_string(scene_text, frame="0000")))
     assert np.abs(frame0 - np.asarray(mi.render(mi.load_string(scene_text, frame="0001")))).max() > 1e-4
+
+
+_ONE_CORE_EXR = """
+import os, sys
+os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one CPU: Dr.Jit sizes its pool to it
+import numpy as np
+import mitsuba as mi
+from ndae.scenes.variants import pick_variant
+pick_variant(quiet=True)
+mi.Bitmap(np.full((16, 32, 3), 0.25, np.float32)).write(sys.argv[1])
+print(float(np.asarray(mi.Bitmap(sys.argv[1])).mean()))
+"""
+
+
+def test_exr_files_are_written_and_read_on_one_core(tmp_path):
+    """Mitsuba's EXR reader and writer wait forever on a one-thread pool; the variant chooser gives it two."""
+    path = tmp_path / "quarter.exr"
+    done = subprocess.run([sys.executable, "-c", _ONE_CORE_EXR, str(path)], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert float(done.stdout.split()[-1]) == 0.25
