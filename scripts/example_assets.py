@@ -77,10 +77,9 @@ def main() -> None:
     a = p.parse_args()
     import mitsuba as mi
 
-    from ndae.scenes.variants import exr_worker
+    from ndae.scenes.variants import pick_variant
 
-    mi.set_variant("scalar_rgb")
-    exr_worker()  # mi.Bitmap.write of the sky's EXR waits forever on a one-thread pool
+    pick_variant("scalar_rgb")  # with a second Dr.Jit thread where it has one: mi.Bitmap.write needs it for the sky
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     vase().export(out / "vase.obj")

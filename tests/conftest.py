@@ -6,6 +6,8 @@ import atexit
 import dataclasses
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -55,6 +57,17 @@ def _release_compiled_code():
 # the bundled copy of ../shared/data/exemplars/rusting_steel.webp, so the suite runs in any checkout
 RUSTING_STEEL = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "rusting_steel.webp"
 COPPER = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "copper_patinating.webp"  # flash-lit
+
+
+def run_on_one_core(code: str, *args: str, timeout: float = 180) -> subprocess.CompletedProcess:
+    """``python -c code args`` in a process allowed one CPU (set before ``code`` imports anything that sizes a thread
+    pool to the CPUs it may use); the test fails with its stderr unless it exits 0."""
+    prelude = "import os\nos.sched_setaffinity(0, {min(os.sched_getaffinity(0))})\n"
+    done = subprocess.run(
+        [sys.executable, "-c", prelude + code, *args], capture_output=True, text=True, timeout=timeout
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done
 
 
 def growing_spots(n: int = 12, size: int = 32, seed: int = 0) -> np.ndarray:

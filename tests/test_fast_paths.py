@@ -9,13 +9,11 @@ The convolution itself is compared with autodiff in test_unet.py.
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import run_on_one_core
 
 from ndae.ode import features as features_mod
 from ndae.ode import losses as losses_mod
@@ -55,8 +53,6 @@ def test_sort_ties_give_a_valid_gradient():
 
 
 _ONE_CORE_SORT = """
-import os
-os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # before jax sizes its CPU thread pool
 import jax, jax.numpy as jnp
 from ndae.ode.sorting import sort_last
 x = jax.random.normal(jax.random.PRNGKey(0), (64, 65536))  # 16 MiB: pure_callback's operand copy went async
@@ -67,9 +63,7 @@ print(bool((jax.jit(jax.vmap(sort_last))(x[None]) == jnp.sort(x, axis=-1)[None])
 
 def test_sort_of_a_large_array_finishes_on_one_core():
     """A process that may use one CPU sorts a 16 MiB array through the callback (pure_callback waited forever)."""
-    done = subprocess.run([sys.executable, "-c", _ONE_CORE_SORT], capture_output=True, text=True, timeout=180)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["True", "True"]
+    assert run_on_one_core(_ONE_CORE_SORT).stdout.split() == ["True", "True"]
 
 
 @pytest.fixture

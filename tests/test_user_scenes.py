@@ -4,12 +4,11 @@ an environment map, the `--mitsuba-xml` fragment, and the time schedule of `ndae
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_on_one_core
 
 from ndae.export.exr import frame_name, read_frame, write_frame, write_manifest
 from ndae.pipeline.cli import main
@@ -240,8 +239,7 @@ def test_mitsuba_xml_fragment_renders_as_the_python_path(svbrdf_run, variant, tm
 
 
 _ONE_CORE_EXR = """
-import os, sys
-os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one CPU: Dr.Jit sizes its pool to it
+import sys
 import numpy as np
 import mitsuba as mi
 from ndae.scenes.variants import pick_variant
@@ -254,6 +252,4 @@ print(float(np.asarray(mi.Bitmap(sys.argv[1])).mean()))
 def test_exr_files_are_written_and_read_on_one_core(tmp_path):
     """Mitsuba's EXR reader and writer wait forever on a one-thread pool; the variant chooser gives it two."""
     path = tmp_path / "quarter.exr"
-    done = subprocess.run([sys.executable, "-c", _ONE_CORE_EXR, str(path)], capture_output=True, text=True, timeout=180)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert float(done.stdout.split()[-1]) == 0.25
+    assert float(run_on_one_core(_ONE_CORE_EXR, str(path)).stdout.split()[-1]) == 0.25
