@@ -322,8 +322,15 @@ def worker_env(cpus: float, gpus: float) -> dict[str, str]:
     return {k: v for k, v in env.items() if v}
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity: a container's, a SLURM slot's, ``taskset``'s), not the
+    machine's count, so a local Ray instance runs no more tasks at once than there are CPUs to run them."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def start_ray(address: str):
-    """Ray itself: a local instance sized to this machine (no dashboard), or an existing cluster."""
+    """Ray itself: a local instance sized to the CPUs this process may use (no dashboard), or an existing
+    cluster."""
     try:
         import ray
     except ImportError:
@@ -335,7 +342,7 @@ def start_ray(address: str):
         # Ray starts its processes with fork + exec, which JAX's at-fork warning cannot tell from a bare fork
         warnings.filterwarnings("ignore", message="os.fork\\(\\) was called", category=RuntimeWarning)
         if address == "local":
-            ray.init(num_cpus=os.cpu_count(), **kwargs)
+            ray.init(num_cpus=usable_cpus(), **kwargs)
         else:
             try:
                 ray.init(address=address, **kwargs)
@@ -344,6 +351,18 @@ def start_ray(address: str):
                     f"--address {address}: cannot join the Ray cluster ({str(e).splitlines()[0]})"
                 ) from None
     return ray
+
+
+def check_fits(ray, cpus: float, gpus: float) -> None:
+    """Refuse a task no node can hold: Ray queues it as infeasible and the batch would wait forever."""
+    nodes = [n["Resources"] for n in ray.nodes() if n.get("Alive")]
+    if any(r.get("CPU", 0) >= cpus and r.get("GPU", 0) >= gpus for r in nodes):
+        return
+    most_cpus, most_gpus = (max((r.get(k, 0) for r in nodes), default=0) for k in ("CPU", "GPU"))
+    raise BatchError(
+        f"--cpus-per-run {cpus:g} --gpus-per-run {gpus:g}: no Ray node has that many (at most {most_cpus:g} CPUs "
+        f"and {most_gpus:g} GPUs on one node), so no task could start"
+    )
 
 
 def run_batch(
@@ -372,6 +391,7 @@ def run_batch(
     if todo:
         ray = start_ray(address)
         try:
+            check_fits(ray, cpus, gpus)
             task = ray.remote(run_job).options(
                 num_cpus=cpus,
                 num_gpus=gpus,

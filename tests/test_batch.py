@@ -10,10 +10,10 @@ import sys
 import jax
 import numpy as np
 import pytest
-from conftest import growing_spots, tiny_rgb_config
+from conftest import growing_spots, run_on_one_core, tiny_rgb_config
 from PIL import Image
 
-from ndae.pipeline.batch import BatchError, plan
+from ndae.pipeline.batch import BatchError, check_fits, plan
 from ndae.pipeline.cli import main
 
 ray = pytest.importorskip("ray")
@@ -122,3 +122,41 @@ def test_batch_refuses_a_foreign_root_and_names_the_missing_extra(source, tmp_pa
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
     assert main(["batch", str(source / "batch.json"), "--out", str(tmp_path / "new")]) == 2
     assert "pip install 'ndae[cluster]'" in capsys.readouterr().err
+
+
+class _Cluster:
+    """What :func:`check_fits` asks of Ray: its nodes and their resources."""
+
+    def __init__(self, *nodes):
+        self._nodes = nodes
+
+    def nodes(self):
+        return [{"Alive": alive, "Resources": res} for alive, res in self._nodes]
+
+
+def test_a_task_no_node_can_hold_is_refused_instead_of_waiting_forever(source, tmp_path, capsys):
+    cluster = _Cluster((True, {"CPU": 8.0}), (True, {"CPU": 2.0, "GPU": 1.0}), (False, {"CPU": 64.0, "GPU": 8.0}))
+    check_fits(cluster, 8, 0)
+    check_fits(cluster, 2, 1)
+    with pytest.raises(
+        BatchError,
+        match=r"--cpus-per-run 4 --gpus-per-run 1: no Ray node has that many \(at most 8 "
+        r"CPUs and 1 GPUs on one node\)",
+    ):
+        check_fits(cluster, 4, 1)  # 8 CPUs on one node, a GPU on another; the dead node counts for nothing
+    # on the local instance: a clear error, not a progress bar that waits for ever
+    root = tmp_path / "out"
+    assert main(["batch", str(source / "batch.json"), "--out", str(root), "--cpus-per-run", "1000"]) == 2
+    assert "--cpus-per-run 1000 --gpus-per-run 0: no Ray node has that many" in capsys.readouterr().err
+    assert not ray.is_initialized() and not (root / "summary.json").exists()
+
+
+def test_the_local_instance_counts_the_cpus_this_process_may_use():
+    """Under an affinity of one CPU (taskset, a SLURM slot) a local Ray instance has one CPU, not the machine's."""
+    code = (
+        "from ndae.pipeline.batch import start_ray\n"
+        "ray = start_ray('local')\n"
+        "print(ray.cluster_resources()['CPU'])\n"
+        "ray.shutdown()"
+    )
+    assert run_on_one_core(code).stdout.split()[-1] == "1.0"
