@@ -75,9 +75,20 @@ class Clock:
         return cls(np.asarray(meta["exemplar_clock"], np.float64), np.asarray(meta["exemplar_times"], np.float64))
 
 
-def retimed(ex: Exemplar, share: float) -> Exemplar:
+def running_median(frames: Float[np.ndarray, "n h w c"], window: int) -> Float[np.ndarray, "n h w c"]:
+    """Each pixel's median over ``window`` consecutive frames (odd; the ends repeat the first and last frame): a
+    step that lasts keeps its place and size, a flicker of fewer than ``window // 2 + 1`` frames goes."""
+    if window == 1:
+        return frames
+    half = window // 2
+    padded = np.concatenate([frames[:1].repeat(half, 0), frames, frames[-1:].repeat(half, 0)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, window, axis=0)  # (n, h, w, c, window)
+    return np.median(windows, axis=-1).astype(frames.dtype)
+
+
+def retimed(ex: Exemplar, share: float, window: int = 1) -> Exemplar:
     """``ex`` with its frames spread over its time span by their change as well (:func:`change_times`), measured
-    by the Gram distance under the metrics' fixed random network: a property of the exemplar, the same whichever
-    loss features the run uses."""
-    changes = frame_changes(random_multiscale(0), ex.frames)
+    by the Gram distance under the metrics' fixed random network on the frames' running median over ``window``
+    frames: a property of the exemplar, the same whichever loss features the run uses."""
+    changes = frame_changes(random_multiscale(0), running_median(ex.frames, window))
     return dataclasses.replace(ex, times=change_times(ex.times, changes, share))

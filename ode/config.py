@@ -135,6 +135,8 @@ class TrainConfig:
     until: float = 1.0  # train on the frames up to this fraction of [t_S, t_E] only (extrapolate past it)
     retime: float = 0.0  # the share of the frames' times set by how much they change (ode/clock.py); 0: their own
     # times, the paper's
+    retime_window: int = 1  # frames in the running median that change is measured on (odd; 1: the frames as
+    # captured): a flicker shorter than half the window, which the capture undoes, is not counted as change
     # svBRDF only: the ODE runs at crop size; each iteration averages ``crops`` random crops (local loss) or pixel
     # shuffles (init loss) of the size x size exemplar frame
     crop: int = 0
@@ -281,6 +283,8 @@ class TrainConfig:
             raise ConfigError(f"field 'until' must be in (0, 1], got {self.until!r}")
         if not 0 <= self.retime < 1:
             raise ConfigError(f"field 'retime' must be in [0, 1), got {self.retime!r}")
+        if self.retime_window < 1 or self.retime_window % 2 == 0:
+            raise ConfigError(f"field 'retime_window' must be an odd number of frames, got {self.retime_window}")
         if self.retime and (self.keyframes or self.until < 1):
             raise ConfigError(
                 "field 'retime' needs every frame (no keyframes, until 1): it measures the change between all of "

@@ -408,7 +408,7 @@ def train(
     whole: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
     own_times = whole.times
     if cfg.retime:
-        whole = retimed(whole, cfg.retime)
+        whole = retimed(whole, cfg.retime, cfg.retime_window)
     exemplar = training_frames(whole, cfg.keyframes, cfg.until, cfg.t_start, cfg.t_end)
     features = load_features(
         cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames, weights=weights

@@ -9,7 +9,7 @@ import pytest
 from conftest import tiny_rgb_config
 
 from ndae.metrics import realism
-from ndae.ode.clock import Clock, change_times, frame_changes, retimed
+from ndae.ode.clock import Clock, change_times, frame_changes, retimed, running_median
 from ndae.ode.config import ConfigError
 from ndae.ode.exemplar import Exemplar, load_exemplar
 from ndae.ode.features import random_multiscale
@@ -60,11 +60,32 @@ def test_retimed_gives_a_jump_in_appearance_its_share_of_the_time():
     np.testing.assert_array_equal(r.frames, ex.frames)
 
 
+def test_a_running_median_keeps_a_step_and_drops_a_flicker():
+    """Retimed on the frames' running median over 3, a one-frame flash (frame 2, which the capture undoes) takes no
+    share of the change, and the lasting jump (frames 4 -> 5) its share as without the flash; on the frames as
+    captured the flash takes two intervals' worth."""
+    frames = np.concatenate([np.full((5, 16, 16, 3), 0.3), np.full((5, 16, 16, 3), 0.9)]).astype(np.float32)
+    frames += np.random.default_rng(0).normal(0, 0.02, frames.shape).astype(np.float32)
+    frames[2] += 0.4
+    ex = Exemplar(frames=frames, times=np.linspace(0, 5, 10, dtype=np.float32), source="test")
+    med = running_median(frames, 3)
+    np.testing.assert_array_equal(med[0], np.median(frames[[0, 0, 1]], axis=0))  # the ends repeat their frame
+    assert med.dtype == frames.dtype and abs(float(med[2].mean()) - 0.3) < 0.02 and float(med[5].mean()) > 0.85
+    steps = {w: np.diff(retimed(ex, 0.5, w).times) for w in (1, 3)}
+    assert steps[1][1] > 2 * 5 * 0.5 / 9  # as captured, the flash is a change the clock gives time to
+    assert steps[3][1] == pytest.approx(5 * 0.5 / 9, abs=0.02) and steps[3][4] == pytest.approx(
+        5 * (0.5 + 0.5 / 9), abs=0.02
+    )
+    np.testing.assert_array_equal(running_median(frames, 1), frames)
+
+
 def test_retime_needs_every_frame():
     with pytest.raises(ConfigError, match="^field 'retime' must be in \\[0, 1\\), got 1.0$"):
         tiny_rgb_config(retime=1.0).check()
     with pytest.raises(ConfigError, match="field 'retime' needs every frame"):
         tiny_rgb_config(retime=0.5, keyframes=4).check()
+    with pytest.raises(ConfigError, match="^field 'retime_window' must be an odd number of frames, got 2$"):
+        tiny_rgb_config(retime=0.5, retime_window=2).check()
 
 
 def test_a_retimed_run_samples_and_evaluates_in_the_exemplar_clock(trained_run, tmp_path):
