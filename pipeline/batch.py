@@ -353,7 +353,7 @@ def start_ray(address: str):
     return ray
 
 
-def check_fits(ray, cpus: float, gpus: float) -> None:
+def check_task_fits(ray, cpus: float, gpus: float) -> None:
     """Refuse a task no node can hold: Ray queues it as infeasible and the batch would wait forever."""
     nodes = [n["Resources"] for n in ray.nodes() if n.get("Alive")]
     if any(r.get("CPU", 0) >= cpus and r.get("GPU", 0) >= gpus for r in nodes):
@@ -391,7 +391,7 @@ def run_batch(
     if todo:
         ray = start_ray(address)
         try:
-            check_fits(ray, cpus, gpus)
+            check_task_fits(ray, cpus, gpus)
             task = ray.remote(run_job).options(
                 num_cpus=cpus,
                 num_gpus=gpus,

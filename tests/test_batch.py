@@ -13,7 +13,7 @@ import pytest
 from conftest import growing_spots, run_on_one_core, tiny_rgb_config
 from PIL import Image
 
-from ndae.pipeline.batch import BatchError, check_fits, plan
+from ndae.pipeline.batch import BatchError, check_task_fits, plan
 from ndae.pipeline.cli import main
 
 ray = pytest.importorskip("ray")
@@ -125,7 +125,7 @@ def test_batch_refuses_a_foreign_root_and_names_the_missing_extra(source, tmp_pa
 
 
 class _Cluster:
-    """What :func:`check_fits` asks of Ray: its nodes and their resources."""
+    """What :func:`check_task_fits` asks of Ray: its nodes and their resources."""
 
     def __init__(self, *nodes):
         self._nodes = nodes
@@ -136,14 +136,14 @@ class _Cluster:
 
 def test_a_task_no_node_can_hold_is_refused_instead_of_waiting_forever(source, tmp_path, capsys):
     cluster = _Cluster((True, {"CPU": 8.0}), (True, {"CPU": 2.0, "GPU": 1.0}), (False, {"CPU": 64.0, "GPU": 8.0}))
-    check_fits(cluster, 8, 0)
-    check_fits(cluster, 2, 1)
+    check_task_fits(cluster, 8, 0)
+    check_task_fits(cluster, 2, 1)
     with pytest.raises(
         BatchError,
         match=r"--cpus-per-run 4 --gpus-per-run 1: no Ray node has that many \(at most 8 "
         r"CPUs and 1 GPUs on one node\)",
     ):
-        check_fits(cluster, 4, 1)  # 8 CPUs on one node, a GPU on another; the dead node counts for nothing
+        check_task_fits(cluster, 4, 1)  # 8 CPUs on one node, a GPU on another; the dead node counts for nothing
     # on the local instance: a clear error, not a progress bar that waits for ever
     root = tmp_path / "out"
     assert main(["batch", str(source / "batch.json"), "--out", str(root), "--cpus-per-run", "1000"]) == 2
