@@ -73,9 +73,8 @@ def test_a_running_median_keeps_a_step_and_drops_a_flicker():
     assert med.dtype == frames.dtype and abs(float(med[2].mean()) - 0.3) < 0.02 and float(med[5].mean()) > 0.85
     steps = {w: np.diff(retimed(ex, 0.5, w).times) for w in (1, 3)}
     assert steps[1][1] > 2 * 5 * 0.5 / 9  # as captured, the flash is a change the clock gives time to
-    assert steps[3][1] == pytest.approx(5 * 0.5 / 9, abs=0.02) and steps[3][4] == pytest.approx(
-        5 * (0.5 + 0.5 / 9), abs=0.02
-    )
+    assert steps[3][1] == pytest.approx(5 * 0.5 / 9, abs=0.02)  # on the median the flash is no change
+    assert steps[3][4] == pytest.approx(5 * (0.5 + 0.5 / 9), abs=0.02)  # and the jump has all of it
     np.testing.assert_array_equal(running_median(frames, 1), frames)
 
 
