@@ -285,6 +285,11 @@ class TrainConfig:
             raise ConfigError(f"field 'retime' must be in [0, 1), got {self.retime!r}")
         if self.retime_window < 1 or self.retime_window % 2 == 0:
             raise ConfigError(f"field 'retime_window' must be an odd number of frames, got {self.retime_window}")
+        if self.retime_window > 1 and not self.retime:
+            raise ConfigError(
+                f"field 'retime_window' is {self.retime_window} but 'retime' is 0: the window is where the retiming "
+                "measures change, so without retiming it would do nothing"
+            )
         if self.retime and (self.keyframes or self.until < 1):
             raise ConfigError(
                 "field 'retime' needs every frame (no keyframes, until 1): it measures the change between all of "
@@ -569,10 +574,11 @@ def configured(
     keyframes: int = 0,
     until: float = 1.0,
     retime: float | None = None,
+    retime_window: int | None = None,
 ) -> TrainConfig:
     """A preset with what ``ndae train`` lets a user change (``ndae batch`` uses the same): another size (svBRDF:
     the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model, iteration count, model
-    order, the training frames (key frames, the part of the time range) and their retiming (None: the
+    order, the training frames (key frames, the part of the time range) and their retiming and its window (None: the
     preset's, which gives way to key frames and ``until``: it needs every frame)."""
     cfg = preset(kind, name)
     changes: dict[str, Any] = {"seed": seed, "order": cfg.order if order is None else order}
@@ -583,6 +589,9 @@ def configured(
         changes["retime"] = retime
     elif keyframes or until < 1:
         changes["retime"] = 0.0
+        changes["retime_window"] = 1
+    if retime_window is not None:
+        changes["retime_window"] = retime_window
     cfg = dataclasses.replace(cfg, **changes)
     if size:
         from .projection import VARIANTS

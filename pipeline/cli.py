@@ -61,6 +61,13 @@ def _share(v: str) -> float:
     return x
 
 
+def _odd(v: str) -> int:
+    n = int(v)
+    if n < 1 or n % 2 == 0:
+        raise argparse.ArgumentTypeError(f"must be an odd number of frames (1, 3, 5, ...), got {v}")
+    return n
+
+
 def _port(v: str) -> int:
     n = int(v)
     if not 0 <= n <= 65535:
@@ -190,6 +197,14 @@ def _add_train(sub, shared) -> None:
         help="spread the frames over the run's time by how much they change as well as by their own times (e.g. "
         "0.5: half and half; for time-lapses that change in bursts); sampled sequences keep the exemplar's timing "
         "(default: the preset's: 0.5 for RGB quick and long unless --keyframes / --until, else 0)",
+    )
+    t.add_argument(
+        "--retime-window",
+        type=_odd,
+        metavar="W",
+        help="measure the retiming's change on each pixel's running median over W frames (odd), so that a flash or "
+        "a dark frame shorter than W//2+1 frames takes no time from the rest (default: the preset's, 1: the frames "
+        "as captured)",
     )
     t.add_argument(
         "--resume",
@@ -435,6 +450,7 @@ def cmd_train(a) -> dict:
         brdf=a.brdf,
         iters=a.iters,
         retime=a.retime,
+        retime_window=a.retime_window,
         **identity,
     )
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None, weights=a.weights)

@@ -85,6 +85,8 @@ def test_retime_needs_every_frame():
         tiny_rgb_config(retime=0.5, keyframes=4).check()
     with pytest.raises(ConfigError, match="^field 'retime_window' must be an odd number of frames, got 2$"):
         tiny_rgb_config(retime=0.5, retime_window=2).check()
+    with pytest.raises(ConfigError, match="^field 'retime_window' is 3 but 'retime' is 0: the window is where"):
+        tiny_rgb_config(retime=0.0, retime_window=3).check()
 
 
 def test_a_retimed_run_samples_and_evaluates_in_the_exemplar_clock(trained_run, tmp_path):
@@ -134,6 +136,52 @@ def test_the_rgb_quick_and_long_presets_retime_unless_the_frames_are_held_out():
     assert configured("rgb", "paper").retime == 0.0 and configured("rgb", "direct").retime == 0.0
     with pytest.raises(ConfigError, match="field 'retime' needs every frame"):
         configured("rgb", "quick", keyframes=5, retime=0.5).check()
+
+
+def test_the_retime_window_is_the_presets_unless_asked_and_goes_with_the_retiming():
+    """``--retime-window`` sets the window; key frames or ``until`` turn the retiming off and its window with it,
+    and a window asked for beside them is refused in one line before anything is written."""
+    from ndae.ode.config import configured
+
+    assert configured("rgb", "quick").retime_window == 1
+    assert configured("rgb", "long", retime_window=5).retime_window == 5
+    configured("rgb", "long", retime_window=3).check()
+    held_out = configured("rgb", "quick", keyframes=5)
+    assert (held_out.retime, held_out.retime_window) == (0.0, 1)
+    held_out.check()
+    with pytest.raises(ConfigError, match="^field 'retime_window' is 3 but 'retime' is 0"):
+        configured("rgb", "quick", until=0.6, retime_window=3).check()
+
+
+def test_train_passes_its_retime_window_to_the_run(tmp_path, monkeypatch):
+    import ndae.ode.train
+
+    got, done = {}, {"iters_done": 0, "iters_total": 7500, "final_loss": None, "features": "exemplar-pca-v1"}
+    monkeypatch.setattr(ndae.ode.train, "train", lambda ex, out, cfg, **kw: got.update(cfg=cfg) or done)
+    assert main(["train", "x.gif", "--out", str(tmp_path / "r"), "--preset", "long", "--retime-window", "3"]) == 0
+    assert (got["cfg"].preset, got["cfg"].retime, got["cfg"].retime_window) == ("long", 0.5, 3)
+
+
+def test_a_retime_window_without_retiming_stops_train_in_one_line(trained_run, tmp_path, capsys):
+    _, gif = trained_run
+    out = tmp_path / "r"
+    code = main(["train", str(gif), "--out", str(out), "--retime", "0", "--retime-window", "3", "--iters", "2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == [
+        "ndae: error: field 'retime_window' is 3 but 'retime' is 0: the window is where the retiming measures change, "
+        "so without retiming it would do nothing"
+    ]
+    assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("window", ["2", "0", "-1"])
+def test_a_retime_window_not_odd_and_positive_is_a_one_line_usage_error(window, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["train", "x.gif", "--out", str(tmp_path / "r"), "--retime-window", window])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1
+    assert "--retime-window" in err[0] and f"must be an odd number of frames (1, 3, 5, ...), got {window}" in err[0]
+    assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.parametrize("share", ["1", "-0.1", "nan"])
