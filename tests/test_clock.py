@@ -140,7 +140,7 @@ def test_the_rgb_quick_and_long_presets_retime_unless_the_frames_are_held_out():
 
 def test_the_retime_window_is_the_presets_unless_asked_and_goes_with_the_retiming():
     """``--retime-window`` sets the window; key frames or ``until`` turn the retiming off and its window with it,
-    and a window asked for beside them is refused in one line before anything is written."""
+    and a window asked for beside them fails the config's check."""
     from ndae.ode.config import configured
 
     assert configured("rgb", "quick").retime_window == 1
@@ -174,21 +174,15 @@ def test_a_retime_window_without_retiming_stops_train_in_one_line(trained_run, t
     assert not out.exists() or not any(out.iterdir())
 
 
-@pytest.mark.parametrize("window", ["2", "0", "-1"])
-def test_a_retime_window_not_odd_and_positive_is_a_one_line_usage_error(window, tmp_path, capsys):
+@pytest.mark.parametrize(
+    "option, value, message",
+    [("--retime", v, f"must be a share in [0, 1), got {v}") for v in ("1", "-0.1", "nan")]
+    + [("--retime-window", v, f"must be an odd number of frames (1, 3, 5, ...), got {v}") for v in ("2", "0", "-1")],
+)
+def test_a_bad_retime_or_window_is_a_one_line_usage_error(option, value, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
-        main(["train", "x.gif", "--out", str(tmp_path / "r"), "--retime-window", window])
+        main(["train", "x.gif", "--out", str(tmp_path / "r"), option, value])
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1
-    assert "--retime-window" in err[0] and f"must be an odd number of frames (1, 3, 5, ...), got {window}" in err[0]
-    assert not (tmp_path / "r").exists()
-
-
-@pytest.mark.parametrize("share", ["1", "-0.1", "nan"])
-def test_bad_retime_is_a_one_line_usage_error(share, tmp_path, capsys):
-    with pytest.raises(SystemExit) as e:
-        main(["train", "x.gif", "--out", str(tmp_path / "r"), "--retime", share])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert e.value.code == 2 and len(err) == 1
-    assert "--retime" in err[0] and f"must be a share in [0, 1), got {share}" in err[0]
+    assert option in err[0] and message in err[0]
     assert not (tmp_path / "r").exists()
