@@ -364,16 +364,11 @@ _RGB_PAPER = TrainConfig(
     plateau_patience=2500,
 )
 
-# the zeroth-order model's RGB schedule: the `direct` preset's
+# the zeroth-order model's RGB schedule: the `direct` preset's, and the quick preset's teacher
 _RGB_DIRECT_PHASES = (PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("global", 4800, 6, lr=1e-3))
-# the quick preset's teacher: the `direct` schedule with 2,400 more iterations at its floor. A teacher's run is a draw
-# (its seed and thread count), and some draws map some noises to one large blob or flat grey spots; the ODE copies
-# them (rusting_steel seed 1 on one core: the teacher's structure 0.77, the ODE's 0.65). The 2,400 iterations took
-# that teacher to 0.81 and the ODE to 0.93 (docs/quality.md, "A longer teacher"), for about 70 s on 2 cores.
-_RGB_QUICK_TEACHER = (_RGB_DIRECT_PHASES[0], dataclasses.replace(_RGB_DIRECT_PHASES[1], iters=7200))
 
 # quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The ODE is distilled from a zeroth-order
-# teacher (ode.distil; the `direct` preset's schedule with a longer second phase, 3-4 minutes): 2,200 Alg. 1 iterations (R = 11: t_S and one time
+# teacher (ode.distil; the `direct` preset's schedule, 2-3 minutes): 2,200 Alg. 1 iterations (R = 11: t_S and one time
 # in each tenth of [t_S, t_E] per noise) regress its colours onto the teacher's states for the same noise, then 600 on
 # the frames at a low rate (3e-4, a fresh optimiser state) sharpen what the regression blurred. The first frame is one
 # network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the seed the teacher's
@@ -382,13 +377,13 @@ _RGB_QUICK_TEACHER = (_RGB_DIRECT_PHASES[0], dataclasses.replace(_RGB_DIRECT_PHA
 # grew frame-sized forms from it: grey diagonal streaks or one frame-wide blob on rusting_steel where the exemplar forms
 # round spots, with structure figures that passed them (docs/quality.md, "Distilled from the direct model"). Noise of
 # std 0.5 at t_I starts the state mostly inside [0, 1]. The frames are retimed by half (retime 0.5, ode/clock.py;
-# docs/quality.md, "Retiming on three seeds"). About 9-12 minutes.
+# docs/quality.md, "Retiming on three seeds"). About 8-11 minutes.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",
     size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
-    teacher_phases=_RGB_QUICK_TEACHER,
+    teacher_phases=_RGB_DIRECT_PHASES,
     phases=(PhaseConfig("distil", 2200, 11, lr=1e-3), PhaseConfig("global", 600, 6, fresh_optimizer=True, lr=3e-4)),
     lr=3e-3,
     lr_min=2.5e-4,

@@ -61,22 +61,20 @@ def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
 
 
 def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_frames():
-    """The RGB quick preset's teacher is the `direct` preset's run, 2,400 iterations longer at its last rate, on the
-    quick preset's clock; the ODE keeps the noise in its hidden channels at t_S (the seeds of the teacher's forms),
-    regresses onto the teacher, then trains on the frames from a fresh optimiser state at a lower rate."""
+    """The RGB quick preset's teacher is the `direct` preset's run on the quick preset's clock; the ODE keeps the
+    noise in its hidden channels at t_S (the seeds of the teacher's forms), regresses onto the teacher, then trains on
+    the frames from a fresh optimiser state at a lower rate."""
     quick, direct = preset("rgb", "quick"), preset("rgb", "direct")
     teacher = quick.teacher_config()
-    assert teacher.order == 0 and not teacher.teacher_phases
-    (warm, long), (d_warm, d_long) = teacher.phases, direct.phases
-    assert warm == d_warm and long == dataclasses.replace(d_long, iters=d_long.iters + 2400)
+    assert teacher.order == 0 and teacher.phases == direct.phases and not teacher.teacher_phases
     # the warm-up is the ODE's; the clock is quick's
-    _assert_same_settings(teacher, direct, ignored={"preset", "checkpoint_every", "warmup", "retime", "phases"})
+    _assert_same_settings(teacher, direct, ignored={"preset", "checkpoint_every", "warmup", "retime"})
     assert teacher.retime == quick.retime == 0.5 and direct.retime == 0.0
     assert quick.order == 1 and quick.warmup == "seeded" and direct.warmup == "direct"
     distil_phase, frames = quick.phases
     assert (distil_phase.loss, distil_phase.refresh, distil_phase.lr) == ("distil", 11, 1e-3)
     assert (frames.loss, frames.fresh_optimizer, frames.lr) == ("global", True, 3e-4) and frames.lr < distil_phase.lr
-    assert quick.iters == 2800 and sum(p.iters for p in quick.teacher_phases) == 7800
+    assert quick.iters == 2800 and sum(p.iters for p in quick.teacher_phases) == 5400
 
 
 @pytest.mark.parametrize("kind", ["rgb", "svbrdf"])
