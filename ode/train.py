@@ -18,6 +18,7 @@ import functools
 import json
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -53,7 +54,7 @@ from .dynamics import Dynamics, make_dynamics
 from .exemplar import Exemplar, load_exemplar, training_frames
 from .features import WeightsSource, load_features
 from .host import host_info
-from .memory import check_fits, train_bytes
+from .memory import available_bytes, check_fits, train_bytes
 from .projection import Model, make_variant
 from .solve import check_solve
 from .supervision import Supervision
@@ -308,6 +309,28 @@ class _Loop:
         nkey, tkey, lkey = jax.random.split(jax.random.fold_in(self.key, i), 3)
         return nkey, tkey, lkey
 
+    def compile(self, first_phase: int, stop: threading.Event) -> None:
+        """Compile the step and the inference loss of every phase from ``first_phase`` on, by running each once on
+        zeros of the training state's shapes (the results are thrown away; the programs stay in the process's jit
+        caches, so the phase's first iteration starts at once); ``stop`` set ends it after the current program."""
+        for idx in range(first_phase, len(self.cfg.phases)):
+            phase, cfg, variant = self.cfg.phases[idx], self.phase_cfgs[idx], self.variants[idx]
+            size = variant.ode_size(cfg)
+            model = _zeros_like(eqx.filter_eval_shape(variant.init_model, cfg.unet, self.key))
+            opt_state = _zeros_like(eqx.filter_eval_shape(self.opt.init, eqx.filter(model, eqx.is_inexact_array)))
+            z = jnp.zeros((size, size, cfg.unet.channels))
+            if phase.loss == "distil":
+                target = teacher_state(self.teacher, z, jnp.float32(cfg.t_start))
+            else:
+                target = self.frames[0]
+            t0, t1 = jnp.float32(cfg.t_warmup), jnp.float32(cfg.t_start)
+            if stop.is_set():
+                return
+            jax.block_until_ready(self.step(variant, phase.loss, model, opt_state, z, t0, t1, target, self.key))
+            if stop.is_set():
+                return
+            self.inference(variant, phase.loss, model, size)
+
     def iteration(self, p: _Progress, i: int) -> dict[str, Any]:
         """One step of Alg. 1 on ``p``; returns the log record."""
         phase, idx, local = self.enter_phase(p, i)
@@ -361,6 +384,77 @@ class _Loop:
                 p.set_lr()
             _preview(images, self.run / "previews" / f"iter_{i + 1:06d}.png")
         return rec
+
+
+def _zeros_like(shapes):
+    """A pytree of ``jax.ShapeDtypeStruct`` leaves (``eqx.filter_eval_shape``'s) as arrays of zeros: a state of the
+    right shapes made without running (and compiling) the initialisers."""
+    return jax.tree_util.tree_map(lambda s: jax.device_put(np.zeros(s.shape, s.dtype)), shapes)
+
+
+def _ode_loop(
+    run: Path,
+    cfg: TrainConfig,
+    features,
+    exemplar: Exemplar,
+    opt: optax.GradientTransformation,
+    teacher: Teacher | None,
+) -> _Loop:
+    """What the ODE's iterations share (``teacher``: the trained one the ``distil`` phases learn from)."""
+    dynamics = make_dynamics(cfg)
+    phase_cfgs = tuple(cfg.at_phase(p) for p in cfg.phases)
+    return _Loop(
+        run,
+        cfg,
+        phase_cfgs,
+        tuple(make_variant(c, features) for c in phase_cfgs),
+        opt,
+        make_train_step(opt, cfg, dynamics),
+        make_inference(cfg, dynamics, exemplar, teacher),
+        Supervision(exemplar, sparse=cfg.keyframes > 0),
+        exemplar.frames,
+        jax.random.PRNGKey(cfg.seed),
+        teacher,
+    )
+
+
+class _Compiling:
+    """The ODE's programs compiling on a thread while its teacher trains: the same programs the ODE then runs, so the
+    run's numbers are unchanged, and a quick run's compiling (about a minute) leaves the critical path. Started only
+    where the teacher has iterations left and both runs' memory fits at once. A failure here is left to the ODE's
+    own first step, which compiles the same again."""
+
+    def __init__(self, run: Path, cfg: TrainConfig, features, exemplar: Exemplar, start: int):
+        teacher_cfg = cfg.teacher_config()
+        init = make_variant(teacher_cfg, features).init_model
+        stand_in = Teacher(
+            _zeros_like(eqx.filter_eval_shape(init, teacher_cfg.unet, jax.random.PRNGKey(0))),
+            make_variant(cfg, features).shown_channels(cfg),
+        )
+        loop = _ode_loop(run, cfg, features, exemplar, make_optimizer(cfg.lr), stand_in)
+        self.stop = threading.Event()
+
+        def work():
+            try:
+                loop.compile(cfg.locate(start)[0], self.stop)
+            except Exception:  # noqa: BLE001 - the ODE's first step compiles again and reports what is wrong
+                pass
+
+        self.thread = threading.Thread(target=work, name="ndae-compile", daemon=True)
+        teacher_done = checkpoint_iteration(run / TEACHER / CHECKPOINT) or 0
+        free = available_bytes()
+        if teacher_done < teacher_cfg.iters and (free is None or train_bytes(cfg) + train_bytes(teacher_cfg) <= free):
+            self.thread.start()
+
+    def finish(self) -> None:
+        """Wait for the programs (at once where the thread never started)."""
+        if self.thread.is_alive():
+            self.thread.join()
+
+    def cancel(self) -> None:
+        """Stop after the program being compiled (an interrupted teacher)."""
+        self.stop.set()
+        self.finish()
 
 
 def _run_meta(
@@ -426,24 +520,16 @@ def train(
         teacher = None
         if cfg.teacher_phases:
             left = None if time_budget is None else time_budget - (time.perf_counter() - started)
-            teacher, result["teacher"] = _teacher(exemplar_path, run, cfg, progress, left, weights)
+            compiling = _Compiling(run, cfg, features, exemplar, start)
+            try:
+                teacher, result["teacher"] = _teacher(exemplar_path, run, cfg, progress, left, weights)
+            except BaseException:
+                compiling.cancel()
+                raise
+            compiling.finish()
             if teacher is None:  # its time ran out: the ODE starts when the teacher is done
                 return {**result, "seconds": round(time.perf_counter() - started, 1)}
-        dynamics = make_dynamics(cfg)
-        phase_cfgs = tuple(cfg.at_phase(p) for p in cfg.phases)
-        loop = _Loop(
-            run,
-            cfg,
-            phase_cfgs,
-            tuple(make_variant(c, features) for c in phase_cfgs),
-            opt,
-            make_train_step(opt, cfg, dynamics),
-            make_inference(cfg, dynamics, exemplar, teacher),
-            Supervision(exemplar, sparse=cfg.keyframes > 0),
-            exemplar.frames,
-            jax.random.PRNGKey(cfg.seed),
-            teacher,
-        )
+        loop = _ode_loop(run, cfg, features, exemplar, opt, teacher)
         end = cfg.iters if stop_after is None else min(cfg.iters, stop_after)
         model = "zeroth order" if cfg.order == 0 else "ODE"
         style = dict(desc=f"train {cfg.kind} {model} ({jax.default_backend()})", unit="it", dynamic_ncols=True)

@@ -212,3 +212,48 @@ def test_frames_after_distillation_start_afresh_and_resume_exactly(tmp_path):
     assert [r["phase"] for r in log] == ["distil"] * 6 + ["global"] * 6
     assert log[5]["lr"] == 1e-2 and log[6]["lr"] == 2e-3  # the frames' phase starts at its own rate
     assert {r["iter"] for r in log if "eval_loss" in r} == {2, 5, 8, 11}
+
+
+def test_the_odes_programs_compile_while_its_teacher_trains(tmp_path, monkeypatch):
+    """Every backend compile of the ODE's phases (its steps, inference losses and the teacher's states) happens on
+    the compile thread while the teacher trains, none on the main thread after it; the run is byte for byte the
+    one trained without that thread."""
+    import threading
+
+    import ndae.ode.train as train_module
+
+    cfg = tiny_rgb_config(  # 18^2: a size no other test compiles, so this run's programs are compiled here
+        size=18,
+        teacher_phases=(PhaseConfig("global", 4, 1, lr=1e-2),),
+        phases=(PhaseConfig("distil", 4, 2, lr=1e-2), PhaseConfig("global", 4, 2, fresh_optimizer=True, lr=2e-3)),
+        warmup="seeded",
+        eval_every=2,
+        checkpoint_every=4,
+    )
+    cfg.check()
+    events: list[str] = []
+    teacher = train_module._teacher
+
+    def marked_teacher(*args, **kwargs):
+        done = teacher(*args, **kwargs)
+        events.append("teacher done")
+        return done
+
+    def listener(name, seconds, **kwargs):
+        if name == "/jax/core/compile/backend_compile_duration":
+            events.append(threading.current_thread().name)
+
+    monkeypatch.setattr(train_module, "_teacher", marked_teacher)
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        train(RUSTING_STEEL, tmp_path / "warm", cfg, progress=False)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    after = events[events.index("teacher done") + 1 :]
+    assert events.count("ndae-compile") >= 6  # two steps, two inference losses, the teacher's state and states
+    assert "MainThread" not in after, events
+
+    unstarted = threading.Thread(target=lambda: None)
+    monkeypatch.setattr(train_module._Compiling, "__init__", lambda self, *args: setattr(self, "thread", unstarted))
+    train(RUSTING_STEEL, tmp_path / "cold", cfg, progress=False)
+    _same_run(tmp_path / "warm", tmp_path / "cold")
