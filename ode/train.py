@@ -17,6 +17,7 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -420,31 +421,40 @@ def _ode_loop(
 
 class _Compiling:
     """The ODE's programs compiling on a thread while its teacher trains: the same programs the ODE then runs, so the
-    run's numbers are unchanged, and a quick run's compiling (about a minute) leaves the critical path. Started only
-    where the teacher has iterations left and both runs' memory fits at once. A failure here is left to the ODE's
-    own first step, which compiles the same again."""
+    run's numbers are unchanged, and about a minute of compiling leaves the ODE's start. The thread runs at the
+    lowest priority, so that it takes the time the teacher's steps leave (at normal priority, on two cores, it
+    slowed the teacher by most of what it saved). Started only where the teacher has iterations left and both runs'
+    memory fits at once. A failure here is left to the ODE's own first step, which compiles the same again."""
 
     def __init__(self, run: Path, cfg: TrainConfig, features, exemplar: Exemplar, start: int):
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=lambda: None)  # started only if replaced below
         teacher_cfg = cfg.teacher_config()
+        teacher_done = checkpoint_iteration(run / TEACHER / CHECKPOINT) or 0
+        free = available_bytes()
+        if teacher_done >= teacher_cfg.iters or (
+            free is not None and train_bytes(cfg) + train_bytes(teacher_cfg) > free
+        ):
+            return
         init = make_variant(teacher_cfg, features).init_model
         stand_in = Teacher(
             _zeros_like(eqx.filter_eval_shape(init, teacher_cfg.unet, jax.random.PRNGKey(0))),
             make_variant(cfg, features).shown_channels(cfg),
         )
         loop = _ode_loop(run, cfg, features, exemplar, make_optimizer(cfg.lr), stand_in)
-        self.stop = threading.Event()
 
         def work():
+            try:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)  # Linux: this thread only
+            except (AttributeError, OSError):
+                pass
             try:
                 loop.compile(cfg.locate(start)[0], self.stop)
             except Exception:  # noqa: BLE001 - the ODE's first step compiles again and reports what is wrong
                 pass
 
         self.thread = threading.Thread(target=work, name="ndae-compile", daemon=True)
-        teacher_done = checkpoint_iteration(run / TEACHER / CHECKPOINT) or 0
-        free = available_bytes()
-        if teacher_done < teacher_cfg.iters and (free is None or train_bytes(cfg) + train_bytes(teacher_cfg) <= free):
-            self.thread.start()
+        self.thread.start()
 
     def finish(self) -> None:
         """Wait for the programs (at once where the thread never started)."""

@@ -232,7 +232,7 @@ def test_the_odes_programs_compile_while_its_teacher_trains(tmp_path, monkeypatc
     )
     cfg.check()
     events: list[str] = []
-    teacher = train_module._teacher
+    teacher, caller = train_module._teacher, threading.current_thread().name
 
     def marked_teacher(*args, **kwargs):
         done = teacher(*args, **kwargs)
@@ -251,7 +251,7 @@ def test_the_odes_programs_compile_while_its_teacher_trains(tmp_path, monkeypatc
         jax.monitoring.unregister_event_duration_listener(listener)
     after = events[events.index("teacher done") + 1 :]
     assert events.count("ndae-compile") >= 6  # two steps, two inference losses, the teacher's state and states
-    assert "MainThread" not in after, events
+    assert caller not in after, events
 
     unstarted = threading.Thread(target=lambda: None)
     monkeypatch.setattr(train_module._Compiling, "__init__", lambda self, *args: setattr(self, "thread", unstarted))
