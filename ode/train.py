@@ -444,10 +444,11 @@ class _Compiling:
         loop = _ode_loop(run, cfg, features, exemplar, make_optimizer(cfg.lr), stand_in)
 
         def work():
-            try:
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)  # Linux: this thread only
-            except (AttributeError, OSError):
-                pass
+            if sys.platform.startswith("linux"):  # a thread's id is a task there (elsewhere it could name a process)
+                try:
+                    os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+                except OSError:
+                    pass
             try:
                 loop.compile(cfg.locate(start)[0], self.stop)
             except Exception:  # noqa: BLE001 - the ODE's first step compiles again and reports what is wrong
