@@ -317,8 +317,8 @@ class _Loop:
         for idx in range(first_phase, len(self.cfg.phases)):
             phase, cfg, variant = self.cfg.phases[idx], self.phase_cfgs[idx], self.variants[idx]
             size = variant.ode_size(cfg)
-            model = _zeros_like(eqx.filter_eval_shape(variant.init_model, cfg.unet, self.key))
-            opt_state = _zeros_like(eqx.filter_eval_shape(self.opt.init, eqx.filter(model, eqx.is_inexact_array)))
+            model = _zeros_of(variant.init_model, cfg.unet, self.key)
+            opt_state = _zeros_of(self.opt.init, eqx.filter(model, eqx.is_inexact_array))
             z = jnp.zeros((size, size, cfg.unet.channels))
             if phase.loss == "distil":
                 target = teacher_state(self.teacher, z, jnp.float32(cfg.t_start))
@@ -387,9 +387,10 @@ class _Loop:
         return rec
 
 
-def _zeros_like(shapes):
-    """A pytree of ``jax.ShapeDtypeStruct`` leaves (``eqx.filter_eval_shape``'s) as arrays of zeros: a state of the
-    right shapes made without running (and compiling) the initialisers."""
+def _zeros_of(fn: Callable, *args):
+    """What ``fn(*args)`` returns, with every array zeros of its shape: a state of the right shapes made without
+    running (and compiling) the initialiser ``fn``."""
+    shapes = eqx.filter_eval_shape(fn, *args)
     return jax.tree_util.tree_map(lambda s: jax.device_put(np.zeros(s.shape, s.dtype)), shapes)
 
 
@@ -438,7 +439,7 @@ class _Compiling:
             return
         init = make_variant(teacher_cfg, features).init_model
         stand_in = Teacher(
-            _zeros_like(eqx.filter_eval_shape(init, teacher_cfg.unet, jax.random.PRNGKey(0))),
+            _zeros_of(init, teacher_cfg.unet, jax.random.PRNGKey(0)),
             make_variant(cfg, features).shown_channels(cfg),
         )
         loop = _ode_loop(run, cfg, features, exemplar, make_optimizer(cfg.lr), stand_in)
