@@ -13,6 +13,7 @@ import typing
 from typing import Any
 
 from .layers import TIME_ENCODINGS
+from .losses import LOSSES
 from .unet import UNetConfig
 
 
@@ -119,7 +120,7 @@ class TrainConfig:
     plateau_patience: int = 2500
     eval_every: int = 500
     checkpoint_every: int = 500
-    distance: str = "swd"  # "swd" or "gram"
+    distance: str = "swd"  # a name in ode.losses.LOSSES: "swd", "gram" or "swd_quadrants"
     penalty_weight: float = 100.0
     rtol: float = 1e-2
     atol: float = 1e-2
@@ -205,7 +206,7 @@ class TrainConfig:
 
         choices = {
             "kind": tuple(VARIANTS),
-            "distance": ("swd", "gram"),
+            "distance": tuple(LOSSES),
             "brdf": ("anisotropic", "isotropic"),
             "features": ("auto", "vgg19", "random", "pca"),
             "fallback_features": ("random", "pca"),

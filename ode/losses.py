@@ -13,27 +13,64 @@ def _flat(f: Float[Array, "h w c"]) -> Float[Array, "n c"]:
     return f.reshape(-1, f.shape[-1])
 
 
-def sliced_wasserstein_layer(
-    x: Float[Array, "h w c"], y: Float[Array, "hh ww c"], key: PRNGKeyArray
-) -> Float[Array, ""]:
-    """SWD of one layer: as many random unit directions as channels, sorted projections, nearest resampling of the
-    target's sorted values when pixel counts differ, mean squared difference."""
-    fx, fy = _flat(x), _flat(y)
-    c = fx.shape[-1]
+def _sorted_projections(f: Float[Array, "h w c"], dirs: Float[Array, "c c"]) -> Float[Array, "c n"]:
+    """Each direction's projections of the layer's pixels, sorted."""
+    return sort_last((_flat(f) @ dirs).T)
+
+
+def _directions(key: PRNGKeyArray, c: int) -> Float[Array, "c c"]:
+    """As many random unit directions as channels."""
     dirs = jax.random.normal(key, (c, c))
-    dirs = dirs / jnp.linalg.norm(dirs, axis=0, keepdims=True)
-    px = sort_last((fx @ dirs).T)  # (c, n): each direction's projections sorted
-    py = sort_last((fy @ dirs).T)
+    return dirs / jnp.linalg.norm(dirs, axis=0, keepdims=True)
+
+
+def _sorted_distance(px: Float[Array, "c n"], py: Float[Array, "c m"]) -> Float[Array, ""]:
+    """Mean squared difference of sorted projections, the target's resampled (nearest) when counts differ."""
     n, m = px.shape[1], py.shape[1]
     if n != m:
         py = py[:, (jnp.arange(n) * m) // n]
     return jnp.mean(jnp.square(px - py))
 
 
+def sliced_wasserstein_layer(
+    x: Float[Array, "h w c"], y: Float[Array, "hh ww c"], key: PRNGKeyArray
+) -> Float[Array, ""]:
+    """SWD of one layer: as many random unit directions as channels, sorted projections, nearest resampling of the
+    target's sorted values when pixel counts differ, mean squared difference."""
+    dirs = _directions(key, x.shape[-1])
+    return _sorted_distance(_sorted_projections(x, dirs), _sorted_projections(y, dirs))
+
+
 def sliced_wasserstein(xs: list[Array], ys: list[Array], key: PRNGKeyArray) -> Float[Array, ""]:
     """Layers weighted equally."""
     keys = jax.random.split(key, len(xs))
     return sum(sliced_wasserstein_layer(x, y, k) for x, y, k in zip(xs, ys, keys)) / len(xs)
+
+
+QUADRANT_MIN_SIZE = 8  # a layer smaller than this on a side is compared whole
+
+
+def quadrants(f: Float[Array, "h w c"]) -> list[Float[Array, "h2 w2 c"]]:
+    """The layer's four quadrants, or the layer itself where it is smaller than ``QUADRANT_MIN_SIZE``."""
+    if min(f.shape[:2]) < QUADRANT_MIN_SIZE:
+        return [f]
+    h, w = f.shape[0] // 2, f.shape[1] // 2
+    return [f[:h, :w], f[:h, w:], f[h:, :w], f[h:, w:]]
+
+
+def sliced_wasserstein_quadrants(xs: list[Array], ys: list[Array], key: PRNGKeyArray) -> Float[Array, ""]:
+    """The mean SWD of each quadrant of each synthesised layer against the target's whole layer (the same directions
+    for the four), layers weighted equally. The whole-frame SWD sees only the frame's pooled distribution, so a
+    layout whose parts differ (spots crowded into one half, a band across the other) costs it little; here each
+    quadrant must have the target's statistics by itself."""
+    keys = jax.random.split(key, len(xs))
+    total = 0.0
+    for x, y, k in zip(xs, ys, keys):
+        dirs = _directions(k, x.shape[-1])
+        py = _sorted_projections(y, dirs)
+        parts = quadrants(x)
+        total = total + sum(_sorted_distance(_sorted_projections(p, dirs), py) for p in parts) / len(parts)
+    return total / len(xs)
 
 
 def gram(f: Float[Array, "h w c"]) -> Float[Array, "c c"]:
@@ -67,7 +104,7 @@ def highlight(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"]) -> Float[Arr
     return jnp.mean(jnp.square(jnp.maximum(x.mean(axis=-1) - y.mean(axis=-1).max(), 0.0)))
 
 
-LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss}
+LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss, "swd_quadrants": sliced_wasserstein_quadrants}
 
 
 def distil(z: Float[Array, "h w c"], target: Float[Array, "h w k"]) -> Float[Array, ""]:

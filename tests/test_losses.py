@@ -14,9 +14,11 @@ from ndae.ode.losses import (
     mean_colour,
     palette,
     range_penalty_l1,
+    quadrants,
     range_penalty_l2,
     sliced_wasserstein,
     sliced_wasserstein_layer,
+    sliced_wasserstein_quadrants,
 )
 
 
@@ -47,6 +49,32 @@ def test_swd_grows_with_shift():
     d1 = float(sliced_wasserstein([x], [x + 0.1], jax.random.PRNGKey(3)))
     d2 = float(sliced_wasserstein([x], [x + 1.0], jax.random.PRNGKey(3)))
     assert 0 < d1 < d2
+
+
+def test_the_quadrant_swd_sees_a_layout_the_whole_frame_swd_does_not():
+    """One channel, a frame half 0 and half 1 against a target with the same values mixed: the pooled distributions
+    are equal (whole-frame SWD 0), while each quadrant is all 0 or all 1 against the target's half-and-half, so half
+    of its sorted values are off by 1 (quadrant SWD 0.5)."""
+    x = jnp.concatenate([jnp.zeros((4, 8, 1)), jnp.ones((4, 8, 1))], axis=0)
+    y = (jnp.indices((8, 8)).sum(axis=0) % 2).astype(jnp.float32)[..., None]
+    key = jax.random.PRNGKey(0)
+    assert float(sliced_wasserstein([x], [y], key)) == 0.0
+    np.testing.assert_allclose(sliced_wasserstein_quadrants([x], [y], key), 0.5, rtol=1e-6)
+    # the same layout in every quadrant (the frame tiled from one 4x4 piece of the mix) passes both
+    tiled = jnp.tile(y[:4, :4], (2, 2, 1))
+    assert float(sliced_wasserstein_quadrants([tiled], [y], key)) == 0.0
+
+
+def test_the_quadrant_swd_compares_small_layers_whole():
+    """Layers under 8 pixels on a side are not split: there the quadrant SWD is the SWD."""
+    xs = [jax.random.normal(jax.random.PRNGKey(i), (s, s, 4)) for i, s in enumerate((16, 4))]
+    ys = [jax.random.normal(jax.random.PRNGKey(9 + i), x.shape) for i, x in enumerate(xs)]
+    assert [q.shape for q in quadrants(xs[0])] == [(8, 8, 4)] * 4 and [q.shape for q in quadrants(xs[1])] == [(4, 4, 4)]
+    key = jax.random.PRNGKey(3)
+    k16, k4 = jax.random.split(key, 2)
+    whole4 = float(sliced_wasserstein_layer(xs[1], ys[1], k4))
+    split16 = np.mean([float(sliced_wasserstein_layer(q, ys[0], k16)) for q in quadrants(xs[0])])
+    np.testing.assert_allclose(sliced_wasserstein_quadrants(xs, ys, key), (split16 + whole4) / 2, rtol=1e-5)
 
 
 def test_gram_values():
