@@ -98,6 +98,7 @@ class PhaseConfig:
     highlight_weight: float | None = None
     tint_weight: float | None = None
     specular_weight: float | None = None
+    distance: str | None = None  # this phase's texture distance (None: the config's)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,9 +170,9 @@ class TrainConfig:
         return sum(p.iters for p in self.phases)
 
     def at_phase(self, phase: PhaseConfig) -> TrainConfig:
-        """The config as ``phase`` trains it: with that phase's crop size and count and loss weights where it sets
-        them."""
-        weights = {n: w for n in LOSS_WEIGHTS if (w := getattr(phase, n)) is not None}
+        """The config as ``phase`` trains it: with that phase's crop size and count, loss weights and texture distance
+        where it sets them."""
+        weights = {n: w for n in (*LOSS_WEIGHTS, "distance") if (w := getattr(phase, n)) is not None}
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
 
     def teacher_config(self) -> TrainConfig:
@@ -270,6 +271,9 @@ class TrainConfig:
             for name in LOSS_WEIGHTS:
                 if (w := getattr(p, name)) is not None and w < 0:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
+            if p.distance is not None and p.distance not in LOSSES:
+                names = ", ".join(LOSSES)
+                raise ConfigError(f"field 'phases[{i}].distance' must be one of {names}, got {p.distance!r}")
             if p.decay < 0 or (p.decay and p.lr is None):
                 raise ConfigError(f"field 'phases[{i}].decay' must be 0, or positive with the phase's own 'lr'")
         if not 0 <= self.roughness_min < 1:

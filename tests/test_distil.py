@@ -12,7 +12,7 @@ import pytest
 from conftest import COPPER, RUSTING_STEEL, tiny_rgb_config, tiny_svbrdf_config
 
 from ndae.ode.checkpoint import load_config
-from ndae.ode.config import LOSS_WEIGHTS, ConfigError, PhaseConfig, preset
+from ndae.ode.config import LOSS_WEIGHTS, ConfigError, PhaseConfig, TrainConfig, preset
 from ndae.ode.distil import TEACHER
 from ndae.ode.losses import distil
 from ndae.ode.projection import make_variant
@@ -75,6 +75,24 @@ def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_fra
     assert (distil_phase.loss, distil_phase.refresh, distil_phase.lr) == ("distil", 11, 1e-3)
     assert (frames.loss, frames.fresh_optimizer, frames.lr) == ("global", True, 3e-4) and frames.lr < distil_phase.lr
     assert quick.iters == 2800 and sum(p.iters for p in quick.teacher_phases) == 5400
+
+
+def test_a_phase_sets_its_own_texture_distance():
+    """A phase's ``distance`` replaces the config's for that phase only (the variant it trains with compares with it);
+    an unknown name is refused with the phase and the names there are."""
+    from ndae.ode.features import random_multiscale
+
+    quick = preset("rgb", "quick")
+    cfg = dataclasses.replace(quick, phases=(quick.phases[0], dataclasses.replace(quick.phases[1], distance="gram")))
+    cfg.check()
+    assert [cfg.at_phase(p).distance for p in cfg.phases] == ["swd", "gram"]
+    assert make_variant(cfg.at_phase(cfg.phases[1]), random_multiscale()).distance == "gram"
+    assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg  # config.json keeps it
+    bad = dataclasses.replace(cfg, phases=(cfg.phases[0], dataclasses.replace(cfg.phases[1], distance="nope")))
+    with pytest.raises(
+        ConfigError, match=r"field 'phases\[1\]\.distance' must be one of swd, gram, swd_quadrants, got 'nope'"
+    ):
+        bad.check()
 
 
 @pytest.mark.parametrize("kind", ["rgb", "svbrdf"])
