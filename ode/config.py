@@ -375,21 +375,23 @@ _RGB_DIRECT_PHASES = (PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("globa
 # quick: sized for 2 CPU cores (README, "What the quick preset trades away"). The ODE is distilled from a zeroth-order
 # teacher (ode.distil; the `direct` preset's schedule, 2-3 minutes): 2,200 Alg. 1 iterations (R = 11: t_S and one time
 # in each tenth of [t_S, t_E] per noise) regress its colours onto the teacher's states for the same noise, then 600 on
-# the frames at a low rate (3e-4, a fresh optimiser state) sharpen what the regression blurred. The first frame is one
-# network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the seed the teacher's
-# spots grow from (distil loss 0.031 against 0.074 with "direct" after 1,200 iterations). Trained on the frames alone
-# (400 warm-up iterations, then 3,200 with R = 6, `warmup: direct`), the state at t_S was almost uniform and the process
-# grew frame-sized forms from it: grey diagonal streaks or one frame-wide blob on rusting_steel where the exemplar forms
-# round spots, with structure figures that passed them (docs/quality.md, "Distilled from the direct model"). Noise of
-# std 0.5 at t_I starts the state mostly inside [0, 1]. The frames are retimed by half (retime 0.5, ode/clock.py;
-# docs/quality.md, "Retiming on three seeds"). About 8-11 minutes.
+# the frames at a low rate (1e-4, below the floor, where the plateau schedule leaves it; a fresh optimiser state)
+# sharpen what the regression blurred: at 3e-4 that phase grew extra spots and pale bands over the teacher's layouts
+# for some noises, the figures' worst sequences (docs/quality.md, "Where the bad draws come from"). The first frame is
+# one network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the seed the
+# teacher's spots grow from (distil loss 0.031 against 0.074 with "direct" after 1,200 iterations). Trained on the
+# frames alone (400 warm-up iterations, then 3,200 with R = 6, `warmup: direct`), the state at t_S was almost uniform
+# and the process grew frame-sized forms from it: grey diagonal streaks or one frame-wide blob on rusting_steel where
+# the exemplar forms round spots, with structure figures that passed them (docs/quality.md, "Distilled from the direct
+# model"). Noise of std 0.5 at t_I starts the state mostly inside [0, 1]. The frames are retimed by half (retime 0.5,
+# ode/clock.py; docs/quality.md, "Retiming on three seeds"). About 8-11 minutes.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",
     size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
     teacher_phases=_RGB_DIRECT_PHASES,
-    phases=(PhaseConfig("distil", 2200, 11, lr=1e-3), PhaseConfig("global", 600, 6, fresh_optimizer=True, lr=3e-4)),
+    phases=(PhaseConfig("distil", 2200, 11, lr=1e-3), PhaseConfig("global", 600, 6, fresh_optimizer=True, lr=1e-4)),
     lr=3e-3,
     lr_min=2.5e-4,
     eval_every=100,

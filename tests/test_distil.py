@@ -73,7 +73,8 @@ def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_fra
     assert quick.order == 1 and quick.warmup == "seeded" and direct.warmup == "direct"
     distil_phase, frames = quick.phases
     assert (distil_phase.loss, distil_phase.refresh, distil_phase.lr) == ("distil", 11, 1e-3)
-    assert (frames.loss, frames.fresh_optimizer, frames.lr) == ("global", True, 3e-4) and frames.lr < distil_phase.lr
+    assert (frames.loss, frames.fresh_optimizer, frames.lr) == ("global", True, 1e-4)
+    assert frames.lr < quick.lr_min < distil_phase.lr  # below the floor: the plateau schedule leaves it there
     assert quick.iters == 2800 and sum(p.iters for p in quick.teacher_phases) == 5400
 
 

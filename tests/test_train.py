@@ -63,6 +63,8 @@ def test_plateau_halves_with_floor():
     assert not p.update(0.5, 400, 200, 1e-4)  # improvement resets
     assert p.update(0.6, 600, 200, 1e-4) and p.lr == pytest.approx(1e-4)
     assert not p.update(0.6, 900, 200, 1e-4) and p.lr == pytest.approx(1e-4)  # floor
+    below = Plateau(lr=1e-4)  # a phase that starts below the floor (the RGB quick preset's frame phase) stays there
+    assert not below.update(1.0, 0, 200, 2.5e-4) and not below.update(1.0, 900, 200, 2.5e-4) and below.lr == 1e-4
 
 
 def test_cosine_decay_from_the_phase_rate_to_the_floor():
