@@ -216,6 +216,9 @@ class TrainConfig:
         values = {name: getattr(self, name) for name in choices}
         choices["unet.time_encoding"] = tuple(TIME_ENCODINGS)
         values["unet.time_encoding"] = self.unet.time_encoding
+        for i, p in enumerate(self.phases):
+            if p.distance is not None:
+                choices[f"phases[{i}].distance"], values[f"phases[{i}].distance"] = choices["distance"], p.distance
         for name, allowed in choices.items():
             if values[name] not in allowed:
                 raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {values[name]!r}")
@@ -271,9 +274,6 @@ class TrainConfig:
             for name in LOSS_WEIGHTS:
                 if (w := getattr(p, name)) is not None and w < 0:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
-            if p.distance is not None and p.distance not in LOSSES:
-                names = ", ".join(LOSSES)
-                raise ConfigError(f"field 'phases[{i}].distance' must be one of {names}, got {p.distance!r}")
             if p.decay < 0 or (p.decay and p.lr is None):
                 raise ConfigError(f"field 'phases[{i}].decay' must be 0, or positive with the phase's own 'lr'")
         if not 0 <= self.roughness_min < 1:
