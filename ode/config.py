@@ -99,6 +99,10 @@ class PhaseConfig:
     tint_weight: float | None = None
     specular_weight: float | None = None
     distance: str | None = None  # this phase's texture distance (None: the config's)
+    # > 0 (a frame phase of a distilled run): the teacher's state for the cycle's noise is a second target beside the
+    # frame, its ``distil`` loss at this weight added to the phase's, so the phase sharpens the texture where the
+    # teacher put it instead of moving its layout
+    anchor: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -276,6 +280,11 @@ class TrainConfig:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
             if p.decay < 0 or (p.decay and p.lr is None):
                 raise ConfigError(f"field 'phases[{i}].decay' must be 0, or positive with the phase's own 'lr'")
+            if p.anchor < 0 or (p.anchor and (p.loss == "distil" or not self.teacher_phases)):
+                raise ConfigError(
+                    f"field 'phases[{i}].anchor' must be 0, or positive on a frame phase of a run with a teacher "
+                    f"(it weighs the teacher's state beside the frames), got {p.anchor!r}"
+                )
         if not 0 <= self.roughness_min < 1:
             raise ConfigError(f"field 'roughness_min' must be in [0, 1), got {self.roughness_min!r}")
         if self.order not in (0, 1):

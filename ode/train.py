@@ -122,7 +122,8 @@ def cosine_lr(start: float, floor: float, local: int, decay: int) -> float:
 
 
 def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamics: Dynamics) -> Callable:
-    """The jitted optimiser step of Alg. 1; ``step(variant, phase, model, opt_state, carry, t0, t1, target, key)``."""
+    """The jitted optimiser step of Alg. 1; ``step(variant, phase, model, opt_state, carry, t0, t1, target, key,
+    anchor)`` (``anchor``: None, or the teacher's state and its weight for a phase anchored to it)."""
     return _train_step(opt.update, float(cfg.kinetic), dynamics)
 
 
@@ -133,10 +134,14 @@ def _train_step(update: Callable, kinetic: float, dynamics: Dynamics) -> Callabl
     is its arguments (the variant's settings, the shapes), each compiled once."""
 
     @eqx.filter_jit
-    def step(variant, phase: str, model: Model, opt_state, carry, t0, t1, target, key):
+    def step(variant, phase: str, model: Model, opt_state, carry, t0, t1, target, key, anchor=None):
         def loss_fn(m):
             z1, carry1, energy, steps, ok = dynamics.advance(m, carry, t0, t1)
-            return variant.loss(phase, m, z1, target, key) + kinetic * energy, (carry1, steps, ok)
+            loss = variant.loss(phase, m, z1, target, key) + kinetic * energy
+            if anchor is not None:
+                state, weight = anchor
+                loss = loss + weight * variant.loss("distil", m, z1, state, key)
+            return loss, (carry1, steps, ok)
 
         (loss, (carry1, steps, ok)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model)
         params = eqx.filter(model, eqx.is_inexact_array)
@@ -320,14 +325,15 @@ class _Loop:
             model = _zeros_of(variant.init_model, cfg.unet, self.key)
             opt_state = _zeros_of(self.opt.init, eqx.filter(model, eqx.is_inexact_array))
             z = jnp.zeros((size, size, cfg.unet.channels))
-            if phase.loss == "distil":
-                target = teacher_state(self.teacher, z, jnp.float32(cfg.t_start))
-            else:
-                target = self.frames[0]
+            state = None
+            if phase.loss == "distil" or phase.anchor:
+                state = teacher_state(self.teacher, z, jnp.float32(cfg.t_start))
+            target = state if phase.loss == "distil" else self.frames[0]
+            anchor = (state, jnp.float32(phase.anchor)) if phase.anchor else None
             t0, t1 = jnp.float32(cfg.t_warmup), jnp.float32(cfg.t_start)
             if stop.is_set():
                 return
-            jax.block_until_ready(self.step(variant, phase.loss, model, opt_state, z, t0, t1, target, self.key))
+            jax.block_until_ready(self.step(variant, phase.loss, model, opt_state, z, t0, t1, target, self.key, anchor))
             if stop.is_set():
                 return
             self.inference(variant, phase.loss, model, size)
@@ -352,13 +358,14 @@ class _Loop:
         t1, j = supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
         tic = time.perf_counter()
         t0 = jnp.float32(p.t0)
-        if phase.loss == "distil":  # the teacher's state for the cycle's noise, drawn again from the cycle's first key
-            noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)
-            target = teacher_state(self.teacher, noise, jnp.float32(t1))
-        else:
-            target = self.frames[j]
+        state = None
+        if phase.loss == "distil" or phase.anchor:  # the teacher's state for the cycle's noise, drawn again from the
+            noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)  # cycle's first key
+            state = teacher_state(self.teacher, noise, jnp.float32(t1))
+        target = state if phase.loss == "distil" else self.frames[j]
+        anchor = (state, jnp.float32(phase.anchor)) if phase.anchor else None
         model, opt_state, loss, carry, steps, ok = self.step(
-            variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey
+            variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey, anchor
         )
         loss = float(loss)
         check_solve(ok, steps, cfg.max_steps, p.t0, t1)

@@ -233,6 +233,53 @@ def test_frames_after_distillation_start_afresh_and_resume_exactly(tmp_path):
     assert {r["iter"] for r in log if "eval_loss" in r} == {2, 5, 8, 11}
 
 
+def _anchored_config(anchor: float):
+    """A teacher, a regression onto it, then two cycles on the frames anchored to the teacher at ``anchor``."""
+    return tiny_rgb_config(
+        teacher_phases=(PhaseConfig("global", 4, 1, lr=1e-2),),
+        phases=(
+            PhaseConfig("distil", 6, 3, lr=1e-2),
+            PhaseConfig("global", 6, 3, fresh_optimizer=True, lr=2e-3, anchor=anchor),
+        ),
+        warmup="seeded",
+        eval_every=3,
+        checkpoint_every=3,
+    )
+
+
+def test_an_anchored_frame_phase_adds_the_teachers_state_as_a_second_target(tmp_path):
+    """The first anchored iteration starts from the same model and state whatever the weight, so its loss is the
+    frames' loss plus the weight times the distil loss onto the teacher's state: linear in the weight, and more than
+    the frames' alone. A run stopped inside an anchored cycle resumes into the same run."""
+    logs, results = {}, {}
+    for name, anchor, stop in (("free", 0.0, 7), ("one", 1.0, None), ("two", 2.0, 7), ("resumed", 1.0, 8)):
+        cfg = _anchored_config(anchor)
+        cfg.check()
+        results[name] = train(RUSTING_STEEL, tmp_path / name, cfg, progress=False, stop_after=stop)
+        logs[name] = [json.loads(line) for line in (tmp_path / name / "log.jsonl").read_text().splitlines()]
+    assert [r["loss"] for r in logs["one"][:6]] == [r["loss"] for r in logs["free"][:6]]  # the regression is the same
+    first = {name: logs[name][6]["loss"] for name in ("free", "one", "two")}
+    assert logs["one"][6]["phase"] == "global" and first["one"] > first["free"] + 1e-4
+    assert first["two"] - first["free"] == pytest.approx(2 * (first["one"] - first["free"]), rel=1e-3)
+    resumed = train(RUSTING_STEEL, tmp_path / "resumed", _anchored_config(1.0), progress=False, resume=True)
+    assert resumed["final_loss"] == results["one"]["final_loss"]
+    _same_run(tmp_path / "one", tmp_path / "resumed")
+
+
+def test_an_anchor_needs_a_frame_phase_and_a_teacher():
+    good = _anchored_config(0.5)
+    good.check()
+    assert TrainConfig.from_dict(json.loads(json.dumps(good.to_dict()))) == good  # config.json keeps it
+    distil_phase = dataclasses.replace(good.phases[0], anchor=0.5)
+    for bad in (
+        _anchored_config(-1.0),
+        dataclasses.replace(good, phases=(distil_phase, good.phases[1])),
+        tiny_rgb_config(phases=(PhaseConfig("global", 4, 1, anchor=0.5),)),
+    ):
+        with pytest.raises(ConfigError, match=r"field 'phases\[\d\]\.anchor' must be 0, or positive on a frame phase"):
+            bad.check()
+
+
 def test_the_odes_programs_compile_while_its_teacher_trains(tmp_path, monkeypatch):
     """Every backend compile of the ODE's phases (its steps, inference losses and the teacher's states) happens on
     the compile thread while the teacher trains, none on the main thread after it; the run is byte for byte the
