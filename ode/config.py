@@ -386,7 +386,9 @@ _RGB_DIRECT_PHASES = (PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("globa
 # in each tenth of [t_S, t_E] per noise) regress its colours onto the teacher's states for the same noise, then 600 on
 # the frames at a low rate (1e-4, below the floor, where the plateau schedule leaves it; a fresh optimiser state)
 # sharpen what the regression blurred: at 3e-4 that phase grew extra spots and pale bands over the teacher's layouts
-# for some noises, the figures' worst sequences (docs/quality.md, "Where the bad draws come from"). The first frame is
+# for some noises, the figures' worst sequences (docs/quality.md, "Where the bad draws come from"), and at 1e-4 still
+# for a few; anchored to the teacher's state at weight 0.1 (its distil loss beside the frame's) it keeps them
+# (docs/quality.md, "The frame phase anchored to its teacher"). The first frame is
 # one network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the seed the
 # teacher's spots grow from (distil loss 0.031 against 0.074 with "direct" after 1,200 iterations). Trained on the
 # frames alone (400 warm-up iterations, then 3,200 with R = 6, `warmup: direct`), the state at t_S was almost uniform
@@ -400,7 +402,10 @@ _RGB_QUICK = dataclasses.replace(
     size=32,
     unet=UNetConfig(channels=12, widths=(16, 32, 64), attention=False),
     teacher_phases=_RGB_DIRECT_PHASES,
-    phases=(PhaseConfig("distil", 2200, 11, lr=1e-3), PhaseConfig("global", 600, 6, fresh_optimizer=True, lr=1e-4)),
+    phases=(
+        PhaseConfig("distil", 2200, 11, lr=1e-3),
+        PhaseConfig("global", 600, 6, fresh_optimizer=True, lr=1e-4, anchor=0.1),
+    ),
     lr=3e-3,
     lr_min=2.5e-4,
     eval_every=100,

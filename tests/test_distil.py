@@ -63,7 +63,7 @@ def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
 def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_frames():
     """The RGB quick preset's teacher is the `direct` preset's run on the quick preset's clock; the ODE keeps the
     noise in its hidden channels at t_S (the seeds of the teacher's forms), regresses onto the teacher, then trains on
-    the frames from a fresh optimiser state at a lower rate."""
+    the frames from a fresh optimiser state at a lower rate, anchored to the teacher's states."""
     quick, direct = preset("rgb", "quick"), preset("rgb", "direct")
     teacher = quick.teacher_config()
     assert teacher.order == 0 and teacher.phases == direct.phases and not teacher.teacher_phases
@@ -73,7 +73,8 @@ def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_fra
     assert quick.order == 1 and quick.warmup == "seeded" and direct.warmup == "direct"
     distil_phase, frames = quick.phases
     assert (distil_phase.loss, distil_phase.refresh, distil_phase.lr) == ("distil", 11, 1e-3)
-    assert (frames.loss, frames.fresh_optimizer, frames.lr) == ("global", True, 1e-4)
+    assert (frames.loss, frames.fresh_optimizer, frames.lr, frames.anchor) == ("global", True, 1e-4, 0.1)
+    assert distil_phase.anchor == 0.0
     assert frames.lr < quick.lr_min < distil_phase.lr  # below the floor: the plateau schedule leaves it there
     assert quick.iters == 2800 and sum(p.iters for p in quick.teacher_phases) == 5400
 
