@@ -104,6 +104,11 @@ class PhaseConfig:
     # teacher put it instead of moving its layout
     anchor: float = 0.0
 
+    @property
+    def uses_teacher(self) -> bool:
+        """Whether an iteration of this phase needs the teacher's state (a ``distil`` target, or an anchor)."""
+        return self.loss == "distil" or self.anchor > 0
+
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
@@ -385,17 +390,17 @@ _RGB_DIRECT_PHASES = (PhaseConfig("global", 600, 1, lr=3e-3), PhaseConfig("globa
 # teacher (ode.distil; the `direct` preset's schedule, 2-3 minutes): 2,200 Alg. 1 iterations (R = 11: t_S and one time
 # in each tenth of [t_S, t_E] per noise) regress its colours onto the teacher's states for the same noise, then 600 on
 # the frames at a low rate (1e-4, below the floor, where the plateau schedule leaves it; a fresh optimiser state)
-# sharpen what the regression blurred: at 3e-4 that phase grew extra spots and pale bands over the teacher's layouts
-# for some noises, the figures' worst sequences (docs/quality.md, "Where the bad draws come from"), and at 1e-4 still
-# for a few; anchored to the teacher's state at weight 0.1 (its distil loss beside the frame's) it keeps them
-# (docs/quality.md, "The frame phase anchored to its teacher"). The first frame is
-# one network pass with the noise kept in the hidden channels (warmup "seeded"), so every pixel keeps the seed the
-# teacher's spots grow from (distil loss 0.031 against 0.074 with "direct" after 1,200 iterations). Trained on the
-# frames alone (400 warm-up iterations, then 3,200 with R = 6, `warmup: direct`), the state at t_S was almost uniform
-# and the process grew frame-sized forms from it: grey diagonal streaks or one frame-wide blob on rusting_steel where
-# the exemplar forms round spots, with structure figures that passed them (docs/quality.md, "Distilled from the direct
-# model"). Noise of std 0.5 at t_I starts the state mostly inside [0, 1]. The frames are retimed by half (retime 0.5,
-# ode/clock.py; docs/quality.md, "Retiming on three seeds"). About 8-11 minutes.
+# sharpen what the regression blurred: at 3e-4 that phase grew extra spots and pale bands over the teacher's layouts for
+# some noises, the figures' worst sequences (docs/quality.md, "Where the bad draws come from"), and at 1e-4 still for a
+# few; anchored to the teacher's state at weight 0.1 (its distil loss beside the frame's) it keeps them
+# (docs/quality.md, "The frame phase anchored to its teacher"). The first frame is one network pass with the noise kept
+# in the hidden channels (warmup "seeded"), so every pixel keeps the seed the teacher's spots grow from (distil loss
+# 0.031 against 0.074 with "direct" after 1,200 iterations). Trained on the frames alone (400 warm-up iterations, then
+# 3,200 with R = 6, `warmup: direct`), the state at t_S was almost uniform and the process grew frame-sized forms from
+# it: grey diagonal streaks or one frame-wide blob on rusting_steel where the exemplar forms round spots, with structure
+# figures that passed them (docs/quality.md, "Distilled from the direct model"). Noise of std 0.5 at t_I starts the
+# state mostly inside [0, 1]. The frames are retimed by half (retime 0.5, ode/clock.py; docs/quality.md, "Retiming on
+# three seeds"). About 8-11 minutes.
 _RGB_QUICK = dataclasses.replace(
     _RGB_PAPER,
     preset="quick",

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jaxtyping import PRNGKeyArray
+from jaxtyping import Array, PRNGKeyArray
 
 from . import __version__
 from .checkpoint import (
@@ -49,7 +49,7 @@ from .checkpoint import (
     write_json,
 )
 from .clock import retimed
-from .config import TrainConfig
+from .config import PhaseConfig, TrainConfig
 from .distil import TEACHER, Teacher, teacher_state, teacher_states
 from .dynamics import Dynamics, make_dynamics
 from .exemplar import Exemplar, load_exemplar, training_frames
@@ -315,6 +315,14 @@ class _Loop:
         nkey, tkey, lkey = jax.random.split(jax.random.fold_in(self.key, i), 3)
         return nkey, tkey, lkey
 
+    def targets(self, phase: PhaseConfig, noise: Array | None, t: float, frame) -> tuple[Any, tuple[Any, Any] | None]:
+        """The step's target and anchor at time ``t``: a ``distil`` phase's target is the teacher's state for
+        ``noise``, any other's the ``frame``; an anchored phase adds that state with its weight (else None). The
+        teacher runs only where ``phase.uses_teacher``."""
+        state = teacher_state(self.teacher, noise, jnp.float32(t)) if phase.uses_teacher else None
+        target = state if phase.loss == "distil" else frame
+        return target, ((state, jnp.float32(phase.anchor)) if phase.anchor else None)
+
     def compile(self, first_phase: int, stop: threading.Event) -> None:
         """Compile the step and the inference loss of every phase from ``first_phase`` on, by running each once on
         zeros of the training state's shapes (the results are thrown away; the programs stay in the process's jit
@@ -325,11 +333,7 @@ class _Loop:
             model = _zeros_of(variant.init_model, cfg.unet, self.key)
             opt_state = _zeros_of(self.opt.init, eqx.filter(model, eqx.is_inexact_array))
             z = jnp.zeros((size, size, cfg.unet.channels))
-            state = None
-            if phase.loss == "distil" or phase.anchor:
-                state = teacher_state(self.teacher, z, jnp.float32(cfg.t_start))
-            target = state if phase.loss == "distil" else self.frames[0]
-            anchor = (state, jnp.float32(phase.anchor)) if phase.anchor else None
+            target, anchor = self.targets(phase, z, cfg.t_start, self.frames[0])
             t0, t1 = jnp.float32(cfg.t_warmup), jnp.float32(cfg.t_start)
             if stop.is_set():
                 return
@@ -358,12 +362,10 @@ class _Loop:
         t1, j = supervision.pick(k, refresh, float(jax.random.uniform(tkey)))
         tic = time.perf_counter()
         t0 = jnp.float32(p.t0)
-        state = None
-        if phase.loss == "distil" or phase.anchor:  # the teacher's state for the cycle's noise, drawn again from the
-            noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)  # cycle's first key
-            state = teacher_state(self.teacher, noise, jnp.float32(t1))
-        target = state if phase.loss == "distil" else self.frames[j]
-        anchor = (state, jnp.float32(phase.anchor)) if phase.anchor else None
+        noise = None  # the teacher's state is for the cycle's noise, drawn again from the cycle's first key
+        if phase.uses_teacher:
+            noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)
+        target, anchor = self.targets(phase, noise, t1, self.frames[j])
         model, opt_state, loss, carry, steps, ok = self.step(
             variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey, anchor
         )
