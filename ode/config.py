@@ -99,6 +99,9 @@ class PhaseConfig:
     tint_weight: float | None = None
     specular_weight: float | None = None
     distance: str | None = None  # this phase's texture distance (None: the config's)
+    # this phase's kinetic-energy penalty weight (None: the config's), e.g. to keep a regression's field smooth and
+    # leave the frame phase after it free to sharpen
+    kinetic: float | None = None
     # > 0 (a frame phase of a distilled run): the teacher's state for the cycle's noise is a second target beside the
     # frame, its ``distil`` loss at this weight added to the phase's, so the phase sharpens the texture where the
     # teacher put it instead of moving its layout
@@ -179,9 +182,9 @@ class TrainConfig:
         return sum(p.iters for p in self.phases)
 
     def at_phase(self, phase: PhaseConfig) -> TrainConfig:
-        """The config as ``phase`` trains it: with that phase's crop size and count, loss weights and texture distance
-        where it sets them."""
-        weights = {n: w for n in (*LOSS_WEIGHTS, "distance") if (w := getattr(phase, n)) is not None}
+        """The config as ``phase`` trains it: with that phase's crop size and count, loss weights, texture distance and
+        kinetic penalty where it sets them."""
+        weights = {n: w for n in (*LOSS_WEIGHTS, "distance", "kinetic") if (w := getattr(phase, n)) is not None}
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
 
     def teacher_config(self) -> TrainConfig:
@@ -280,7 +283,7 @@ class TrainConfig:
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
         for i, p in enumerate(self.phases):
-            for name in LOSS_WEIGHTS:
+            for name in (*LOSS_WEIGHTS, "kinetic"):
                 if (w := getattr(p, name)) is not None and w < 0:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
             if p.decay < 0 or (p.decay and p.lr is None):
@@ -294,7 +297,7 @@ class TrainConfig:
             raise ConfigError(f"field 'roughness_min' must be in [0, 1), got {self.roughness_min!r}")
         if self.order not in (0, 1):
             raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
-        if self.order == 0 and self.kinetic:
+        if self.order == 0 and (self.kinetic or any(p.kinetic for p in self.phases)):
             raise ConfigError("field 'kinetic' must be 0 for order 0 (there is no trajectory to integrate)")
         if self.keyframes == 1 or self.keyframes < 0:
             raise ConfigError(f"field 'keyframes' must be 0 (every frame) or at least 2, got {self.keyframes}")

@@ -288,7 +288,7 @@ class _Loop:
     phase_cfgs: tuple[TrainConfig, ...]  # the config as each phase trains it (a phase may set its own crops)
     variants: tuple[Any, ...]  # one per phase, built from its config
     opt: optax.GradientTransformation
-    step: Callable
+    steps: tuple[Callable, ...]  # one per phase (a phase may set its own kinetic penalty)
     inference: Callable
     supervision: Supervision
     frames: np.ndarray  # numpy: indexing a device array with a new Python int would compile each time
@@ -337,7 +337,8 @@ class _Loop:
             t0, t1 = jnp.float32(cfg.t_warmup), jnp.float32(cfg.t_start)
             if stop.is_set():
                 return
-            jax.block_until_ready(self.step(variant, phase.loss, model, opt_state, z, t0, t1, target, self.key, anchor))
+            step = self.steps[idx]
+            jax.block_until_ready(step(variant, phase.loss, model, opt_state, z, t0, t1, target, self.key, anchor))
             if stop.is_set():
                 return
             self.inference(variant, phase.loss, model, size)
@@ -366,7 +367,7 @@ class _Loop:
         if phase.uses_teacher:
             noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)
         target, anchor = self.targets(phase, noise, t1, self.frames[j])
-        model, opt_state, loss, carry, steps, ok = self.step(
+        model, opt_state, loss, carry, steps, ok = self.steps[idx](
             variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey, anchor
         )
         loss = float(loss)
@@ -420,7 +421,7 @@ def _ode_loop(
         phase_cfgs,
         tuple(make_variant(c, features) for c in phase_cfgs),
         opt,
-        make_train_step(opt, cfg, dynamics),
+        tuple(make_train_step(opt, c, make_dynamics(c)) for c in phase_cfgs),
         make_inference(cfg, dynamics, exemplar, teacher),
         Supervision(exemplar, sparse=cfg.keyframes > 0),
         exemplar.frames,

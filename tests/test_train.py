@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from ndae.ode.checkpoint import CHECKPOINT, RunError, load_checkpoint
-from ndae.ode.config import PhaseConfig
+from ndae.ode.config import ConfigError, PhaseConfig
 from ndae.ode.exemplar import Exemplar
 from ndae.ode.projection import VARIANTS, RGBVariant
 from ndae.ode.sample import load_run
@@ -99,7 +99,7 @@ def test_decay_phase_follows_its_cosine_and_resumes_exactly(spots_gif, tmp_path,
 
 
 def test_decay_needs_the_phase_rate_and_scales_with_the_phase():
-    from ndae.ode.config import ConfigError, preset
+    from ndae.ode.config import preset
 
     base = preset("rgb", "long")
     with pytest.raises(ConfigError, match=r"phases\[1\]\.decay"):
@@ -254,6 +254,29 @@ def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
     assert kin[0] == pytest.approx(plain[0], rel=1e-6)
     assert kin[1:] != plain[1:]
     assert json.loads((tmp_path / "kinetic" / "config.json").read_text())["kinetic"] == 10.0
+
+
+def test_a_phase_sets_its_own_kinetic_penalty(spots_gif, tmp_path, tiny_config):
+    """A penalty on the second phase only: the first phase is the plain run's bit for bit; the second phase's first
+    iteration (the same model) adds the energy, so its loss is higher; config.json keeps the phase's weight. The
+    phase's weight overrides the config's both ways, and a negative one or one on the zeroth-order model is refused."""
+    plain = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 3, 1), PhaseConfig("global", 3, 1)))
+    second = dataclasses.replace(plain, phases=(plain.phases[0], PhaseConfig("global", 3, 1, kinetic=10.0)))
+    train(spots_gif, tmp_path / "plain", plain, progress=False)
+    train(spots_gif, tmp_path / "second", second, progress=False)
+    a, b = (
+        [json.loads(x)["loss"] for x in (tmp_path / r / "log.jsonl").read_text().splitlines()]
+        for r in ("plain", "second")
+    )
+    assert b[:3] == a[:3] and b[3] > a[3] * (1 + 1e-4)
+    assert json.loads((tmp_path / "second" / "config.json").read_text())["phases"][1]["kinetic"] == 10.0
+    assert [c.kinetic for c in map(second.at_phase, second.phases)] == [0.0, 10.0]
+    off = dataclasses.replace(second, kinetic=0.5, phases=(PhaseConfig("global", 3, 1, kinetic=0.0),))
+    assert off.at_phase(off.phases[0]).kinetic == 0.0
+    with pytest.raises(ConfigError, match=r"field 'phases\[0\].kinetic' must not be negative"):
+        dataclasses.replace(plain, phases=(PhaseConfig("global", 3, 1, kinetic=-1.0),)).check()
+    with pytest.raises(ConfigError, match="field 'kinetic' must be 0 for order 0"):
+        dataclasses.replace(second, order=0).check()
 
 
 @pytest.mark.parametrize("warmup", ["solve", "direct"])
