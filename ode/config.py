@@ -297,8 +297,10 @@ class TrainConfig:
             raise ConfigError(f"field 'roughness_min' must be in [0, 1), got {self.roughness_min!r}")
         if self.order not in (0, 1):
             raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
-        if self.order == 0 and (self.kinetic or any(p.kinetic for p in self.phases)):
-            raise ConfigError("field 'kinetic' must be 0 for order 0 (there is no trajectory to integrate)")
+        penalised = [f"phases[{i}].kinetic" for i, p in enumerate(self.phases) if p.kinetic]
+        if self.order == 0 and (self.kinetic or penalised):
+            name = "kinetic" if self.kinetic else penalised[0]
+            raise ConfigError(f"field '{name}' must be 0 for order 0 (there is no trajectory to integrate)")
         if self.keyframes == 1 or self.keyframes < 0:
             raise ConfigError(f"field 'keyframes' must be 0 (every frame) or at least 2, got {self.keyframes}")
         if not 0 < self.until <= 1:

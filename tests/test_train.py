@@ -275,7 +275,7 @@ def test_a_phase_sets_its_own_kinetic_penalty(spots_gif, tmp_path, tiny_config):
     assert off.at_phase(off.phases[0]).kinetic == 0.0
     with pytest.raises(ConfigError, match=r"field 'phases\[0\].kinetic' must not be negative"):
         dataclasses.replace(plain, phases=(PhaseConfig("global", 3, 1, kinetic=-1.0),)).check()
-    with pytest.raises(ConfigError, match="field 'kinetic' must be 0 for order 0"):
+    with pytest.raises(ConfigError, match=r"field 'phases\[1\].kinetic' must be 0 for order 0"):
         dataclasses.replace(second, order=0).check()
 
 
