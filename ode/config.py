@@ -428,27 +428,26 @@ _RGB_QUICK = dataclasses.replace(
     retime=0.5,
 )
 
-# long: for a CPU left running for about an hour: the quick preset's network and losses at 64^2, twice the resolution,
-# so textures with detail of a few pixels at 32^2 keep it, trained on the frames (a warm-up phase, then 7,000 Alg. 1
-# iterations), without a teacher, the frames retimed by half as quick's. Its one-pass first frame keeps the noise in the
-# hidden channels (warmup "seeded"): with "direct" at 64^2 the process grew from an almost uniform state into one
-# frame-sized ring of rust (time order 0.87, change 0.55 on rusting_steel); seeded, the spots appear at random places
-# (docs/quality.md). Its plateau schedule halves down to 5e-5: with quick's floor of 2.5e-4 the loss stopped falling at
-# iteration 2,250 of 5,000. With 4,500 Alg. 1 iterations on the frames' own times it was not better than quick on
-# rusting_steel (Gram 0.0119 for both); 2,500 more, retimed by half: Gram 0.0106 against quick's 0.0130, SWD 0.0365
-# against 0.0379, both means of six sampled sequences; on melting_honey the colour path pays for it (0.15 -> 0.20;
-# docs/quality.md, "The RGB long preset at 7,500 iterations"). A `direct` teacher at 64^2 and a cosine rate were each
-# better on one run of three and worse on two (docs/quality.md).
+# long: for a CPU left running for a quarter of an hour: the quick preset's recipe at 64^2, twice the resolution, so
+# textures with detail of a few pixels at 32^2 keep it. Its teacher trains on the `direct` schedule at 64^2 (4
+# minutes), then 1,500 distil iterations (R = 11) and 2,500 on the frames at 1e-4, anchored to the teacher at 0.1, as
+# quick's. At 64^2 rusting_steel's regression stiffened the field (15 solver steps per segment by iteration 800, 1.3 s
+# an iteration), so the distil phase carries the kinetic-energy penalty at 0.1 (3 steps) and the frame phase none,
+# free to sharpen. The plateau schedule halves down to 5e-5 (with quick's floor the loss stopped falling early). The
+# long preset before it trained 7,500 iterations on the frames without a teacher in 40-57 minutes, and this one is
+# better on rusting_steel's Gram, SWD and colour path (three seeds) and on melting_honey's colour path, the figure
+# that one missed (docs/quality.md, "The long preset distilled, its regression penalised").
 _RGB_LONG = dataclasses.replace(
     _RGB_QUICK,
     preset="long",
     size=64,
-    teacher_phases=(),
-    phases=(PhaseConfig("global", 500, 1, lr=3e-3), PhaseConfig("global", 7000, 6, lr=1e-3)),
+    phases=(
+        PhaseConfig("distil", 1500, 11, lr=1e-3, kinetic=0.1),
+        PhaseConfig("global", 2500, 6, fresh_optimizer=True, lr=1e-4, anchor=0.1),
+    ),
     lr_min=5e-5,
     plateau_patience=300,
     checkpoint_every=50,
-    warmup="seeded",
 )
 
 # direct: the supplement's zeroth-order model (ode/dynamics.ZerothOrder: the network maps the noise and a time

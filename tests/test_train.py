@@ -328,10 +328,15 @@ def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
     assert VARIANTS[kind].ode_size(long) % long.unet.multiple == 0
     assert long.warmup == "seeded" and quick.warmup == {"rgb": "seeded", "svbrdf": "direct"}[kind]
     assert long.order == quick.order == 1
-    # the long ODE trains on the frames, on the schedule of the quick preset's teacher (svBRDF: whole frames last)
     recipe = quick.teacher_phases
-    assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
-    assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
-    assert kind == "svbrdf" or long.iters > quick.iters
+    if kind == "rgb":  # quick's teacher and phases at 64^2, the regression penalised, the frame phase anchored
+        assert long.teacher_phases == recipe and long.kinetic == 0.0
+        got = [(p.loss, p.refresh, p.lr, p.kinetic, p.anchor) for p in long.phases]
+        assert got == [("distil", 11, 1e-3, 0.1, 0.0), ("global", 6, 1e-4, None, 0.1)]
+        assert [long.at_phase(p).kinetic for p in long.phases] == [0.1, 0.0]
+        assert long.iters > quick.iters and long.lr_min < quick.lr_min
+    else:  # the svBRDF long ODE trains on the frames, on the schedule of the quick preset's teacher, whole frames last
+        assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
+        assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
     same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops", "retime")
     assert all(getattr(long, f) == getattr(quick, f) for f in same)
