@@ -72,6 +72,8 @@ LOSS_WEIGHTS = (
     "tint_weight",
     "specular_weight",
 )
+# every weight a phase may set for itself: the loss terms' and the kinetic-energy penalty's
+PHASE_WEIGHTS = (*LOSS_WEIGHTS, "kinetic")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,7 +186,7 @@ class TrainConfig:
     def at_phase(self, phase: PhaseConfig) -> TrainConfig:
         """The config as ``phase`` trains it: with that phase's crop size and count, loss weights, texture distance and
         kinetic penalty where it sets them."""
-        weights = {n: w for n in (*LOSS_WEIGHTS, "distance", "kinetic") if (w := getattr(phase, n)) is not None}
+        weights = {n: w for n in (*PHASE_WEIGHTS, "distance") if (w := getattr(phase, n)) is not None}
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
 
     def teacher_config(self) -> TrainConfig:
@@ -283,7 +285,7 @@ class TrainConfig:
             if getattr(self, name) < 0:
                 raise ConfigError(f"field '{name}' must not be negative")
         for i, p in enumerate(self.phases):
-            for name in (*LOSS_WEIGHTS, "kinetic"):
+            for name in PHASE_WEIGHTS:
                 if (w := getattr(p, name)) is not None and w < 0:
                     raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
             if p.decay < 0 or (p.decay and p.lr is None):
