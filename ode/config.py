@@ -217,6 +217,10 @@ class TrainConfig:
 
     def check(self) -> None:
         """One-line ConfigErrors for values out of range, and sizes the network or the crop loss cannot use."""
+        self._check("phases")
+
+    def _check(self, field: str) -> None:
+        """``check``, naming this config's phase list ``field`` (a teacher's are its run's ``teacher_phases``)."""
         from .projection import VARIANTS
 
         choices = {
@@ -232,13 +236,13 @@ class TrainConfig:
         values["unet.time_encoding"] = self.unet.time_encoding
         for i, p in enumerate(self.phases):
             if p.distance is not None:
-                choices[f"phases[{i}].distance"], values[f"phases[{i}].distance"] = choices["distance"], p.distance
+                choices[f"{field}[{i}].distance"], values[f"{field}[{i}].distance"] = choices["distance"], p.distance
         for name, allowed in choices.items():
             if values[name] not in allowed:
                 raise ConfigError(f"field '{name}' must be one of {', '.join(allowed)}, got {values[name]!r}")
         losses = VARIANTS[self.kind].phases
         if not self.phases or any(p.loss not in losses for p in self.phases):
-            raise ConfigError(f"field 'phases' must list at least one phase, each with a loss of {', '.join(losses)}")
+            raise ConfigError(f"field '{field}' must list at least one phase, each with a loss of {', '.join(losses)}")
         distils = any(p.loss == "distil" for p in self.phases)
         if distils != bool(self.teacher_phases):
             raise ConfigError("'distil' phases and 'teacher_phases' go together: the teacher is what they learn from")
@@ -252,7 +256,7 @@ class TrainConfig:
                 raise ConfigError(
                     "field 'teacher_phases' must not hold a 'distil' phase (the teacher learns the frames)"
                 )
-            self.teacher_config().check()
+            self.teacher_config()._check("teacher_phases")
         positive = {
             "size": self.size,
             "frames": self.frames,
@@ -272,9 +276,8 @@ class TrainConfig:
             "unet.heads": self.unet.heads,
             "unet.head_dim": self.unet.head_dim,
         }
-        positive.update({f"phases[{i}].iters": p.iters for i, p in enumerate(self.phases)})
-        positive.update({f"teacher_phases[{i}].iters": p.iters for i, p in enumerate(self.teacher_phases)})
-        positive.update({f"phases[{i}].refresh": p.refresh for i, p in enumerate(self.phases)})
+        positive.update({f"{field}[{i}].iters": p.iters for i, p in enumerate(self.phases)})
+        positive.update({f"{field}[{i}].refresh": p.refresh for i, p in enumerate(self.phases)})
         positive.update({f"unet.widths[{i}]": w for i, w in enumerate(self.unet.widths)})
         for name, v in positive.items():
             if not v > 0:
@@ -287,19 +290,19 @@ class TrainConfig:
         for i, p in enumerate(self.phases):
             for name in PHASE_WEIGHTS:
                 if (w := getattr(p, name)) is not None and w < 0:
-                    raise ConfigError(f"field 'phases[{i}].{name}' must not be negative, got {w}")
+                    raise ConfigError(f"field '{field}[{i}].{name}' must not be negative, got {w}")
             if p.decay < 0 or (p.decay and p.lr is None):
-                raise ConfigError(f"field 'phases[{i}].decay' must be 0, or positive with the phase's own 'lr'")
+                raise ConfigError(f"field '{field}[{i}].decay' must be 0, or positive with the phase's own 'lr'")
             if p.anchor < 0 or (p.anchor and (p.loss == "distil" or not self.teacher_phases)):
                 raise ConfigError(
-                    f"field 'phases[{i}].anchor' must be 0, or positive on a frame phase of a run with a teacher "
+                    f"field '{field}[{i}].anchor' must be 0, or positive on a frame phase of a run with a teacher "
                     f"(it weighs the teacher's state beside the frames), got {p.anchor!r}"
                 )
         if not 0 <= self.roughness_min < 1:
             raise ConfigError(f"field 'roughness_min' must be in [0, 1), got {self.roughness_min!r}")
         if self.order not in (0, 1):
             raise ConfigError(f"field 'order' must be 0 or 1, got {self.order!r}")
-        penalised = [f"phases[{i}].kinetic" for i, p in enumerate(self.phases) if p.kinetic]
+        penalised = [f"{field}[{i}].kinetic" for i, p in enumerate(self.phases) if p.kinetic]
         if self.order == 0 and (self.kinetic or penalised):
             name = "kinetic" if self.kinetic else penalised[0]
             raise ConfigError(f"field '{name}' must be 0 for order 0 (there is no trajectory to integrate)")

@@ -259,7 +259,8 @@ def test_kinetic_penalty_enters_the_loss(spots_gif, tmp_path, tiny_config):
 def test_a_phase_sets_its_own_kinetic_penalty(spots_gif, tmp_path, tiny_config):
     """A penalty on the second phase only: the first phase is the plain run's bit for bit; the second phase's first
     iteration (the same model) adds the energy, so its loss is higher; config.json keeps the phase's weight. The
-    phase's weight overrides the config's both ways, and a negative one or one on the zeroth-order model is refused."""
+    phase's weight overrides the config's both ways, and a negative one or one on the zeroth-order model is refused
+    (a teacher's phase by its name in the run's config)."""
     plain = dataclasses.replace(tiny_config, phases=(PhaseConfig("global", 3, 1), PhaseConfig("global", 3, 1)))
     second = dataclasses.replace(plain, phases=(plain.phases[0], PhaseConfig("global", 3, 1, kinetic=10.0)))
     train(spots_gif, tmp_path / "plain", plain, progress=False)
@@ -277,6 +278,15 @@ def test_a_phase_sets_its_own_kinetic_penalty(spots_gif, tmp_path, tiny_config):
         dataclasses.replace(plain, phases=(PhaseConfig("global", 3, 1, kinetic=-1.0),)).check()
     with pytest.raises(ConfigError, match=r"field 'phases\[1\].kinetic' must be 0 for order 0"):
         dataclasses.replace(second, order=0).check()
+    from ndae.ode.config import preset
+
+    distilled = preset("rgb", "quick")  # a teacher's phase is named as the run's config lists it
+    teacher = (distilled.teacher_phases[0], dataclasses.replace(distilled.teacher_phases[1], kinetic=0.1))
+    with pytest.raises(ConfigError, match=r"field 'teacher_phases\[1\].kinetic' must be 0 for order 0"):
+        dataclasses.replace(distilled, teacher_phases=teacher).check()
+    teacher = (distilled.teacher_phases[0], dataclasses.replace(distilled.teacher_phases[1], refresh=0))
+    with pytest.raises(ConfigError, match=r"field 'teacher_phases\[1\].refresh' must be positive"):
+        dataclasses.replace(distilled, teacher_phases=teacher).check()
 
 
 @pytest.mark.parametrize("warmup", ["solve", "direct"])
