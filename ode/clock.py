@@ -32,14 +32,24 @@ def frame_changes(features, frames: Float[np.ndarray, "n s s 3"]) -> Float[np.nd
 
 
 def change_times(
-    times: Float[np.ndarray, " n"], changes: Float[np.ndarray, " n-1"], share: float
+    times: Float[np.ndarray, " n"], changes: Float[np.ndarray, " n-1"], share: float, cap: float = 0.0
 ) -> Float[np.ndarray, " n"]:
     """Frame times on the same span whose every interval is ``1 - share`` of its own share of the span plus
-    ``share`` of its share of the total change (0: ``times`` unchanged)."""
+    ``share`` of its share of the total change (0: ``times`` unchanged). ``cap`` >= 1 bounds each interval at that
+    many times its own share, the time above it spread over the other intervals by their shares (0: no bound), so
+    one jump (a first frame unlike the rest) cannot take the clock from the whole process."""
     steps = np.diff(np.asarray(times, np.float64))
+    own = steps / steps.sum()
     changes = np.maximum(np.asarray(changes, np.float64), 0.0)
     total = changes.sum()
-    mix = (1.0 - share) * steps / steps.sum() + (share * changes / total if total > 0 else share * steps / steps.sum())
+    mix = (1.0 - share) * own + (share * changes / total if total > 0 else share * own)
+    if cap:
+        bound = cap * own
+        while (over := mix > bound * (1 + 1e-12)).any():
+            excess = (mix[over] - bound[over]).sum()
+            mix[over] = bound[over]
+            free = mix < bound
+            mix[free] += excess * mix[free] / mix[free].sum()
     out = times[0] + (times[-1] - times[0]) * np.concatenate([[0.0], np.cumsum(mix)])
     out[-1] = times[-1]
     return out.astype(np.float32)
@@ -86,9 +96,10 @@ def running_median(frames: Float[np.ndarray, "n h w c"], window: int) -> Float[n
     return np.median(windows, axis=-1).astype(frames.dtype)
 
 
-def retimed(ex: Exemplar, share: float, window: int = 1) -> Exemplar:
-    """``ex`` with its frames spread over its time span by their change as well (:func:`change_times`), measured
-    by the Gram distance under the metrics' fixed random network on the frames' running median over ``window``
-    frames: a property of the exemplar, the same whichever loss features the run uses."""
+def retimed(ex: Exemplar, share: float, window: int = 1, cap: float = 0.0) -> Exemplar:
+    """``ex`` with its frames spread over its time span by their change as well (:func:`change_times`, each
+    interval at most ``cap`` times its own share), measured by the Gram distance under the metrics' fixed random
+    network on the frames' running median over ``window`` frames: a property of the exemplar, the same whichever
+    loss features the run uses."""
     changes = frame_changes(random_multiscale(0), running_median(ex.frames, window))
-    return dataclasses.replace(ex, times=change_times(ex.times, changes, share))
+    return dataclasses.replace(ex, times=change_times(ex.times, changes, share, cap))

@@ -153,6 +153,8 @@ class TrainConfig:
     # times, the paper's
     retime_window: int = 1  # frames in the running median that change is measured on (odd; 1: the frames as
     # captured): a flicker shorter than half the window, which the capture undoes, is not counted as change
+    retime_cap: float = 0.0  # >= 1: no frame interval takes more than this many times its own share of the time (0:
+    # no bound), so one jump cannot take the clock from the rest of the process
     # svBRDF only: the ODE runs at crop size; each iteration averages ``crops`` random crops (local loss) or pixel
     # shuffles (init loss) of the size x size exemplar frame
     crop: int = 0
@@ -318,6 +320,11 @@ class TrainConfig:
             raise ConfigError(
                 f"field 'retime_window' is {self.retime_window} but 'retime' is 0: the window is where the retiming "
                 "measures change, so without retiming it would do nothing"
+            )
+        if not (self.retime_cap == 0 or self.retime_cap >= 1) or (self.retime_cap and not self.retime):
+            raise ConfigError(
+                f"field 'retime_cap' must be 0 (no bound), or at least 1 with 'retime' on (an interval's bound, in "
+                f"its own shares of the time), got {self.retime_cap!r} with retime {self.retime!r}"
             )
         if self.retime and (self.keyframes or self.until < 1):
             raise ConfigError(
@@ -610,11 +617,12 @@ def configured(
     until: float = 1.0,
     retime: float | None = None,
     retime_window: int | None = None,
+    retime_cap: float | None = None,
 ) -> TrainConfig:
     """A preset with what ``ndae train`` lets a user change (``ndae batch`` uses the same): another size (svBRDF:
     the crop keeps the preset's crop : frame ratio), seed, feature network, BRDF model, iteration count, model
-    order, the training frames (key frames, the part of the time range) and their retiming and its window (None: the
-    preset's, which gives way to key frames and ``until``: it needs every frame)."""
+    order, the training frames (key frames, the part of the time range) and their retiming, its window and cap (None:
+    the preset's, which gives way to key frames and ``until``: it needs every frame)."""
     cfg = preset(kind, name)
     changes: dict[str, Any] = {"seed": seed, "order": cfg.order if order is None else order}
     changes.update(keyframes=keyframes, until=until)
@@ -624,9 +632,12 @@ def configured(
         changes["retime"] = retime
     elif keyframes or until < 1:
         changes["retime"] = 0.0
-        changes["retime_window"] = 1
+    if not changes.get("retime", cfg.retime):  # the preset's window and cap act on a retiming only
+        changes.update(retime_window=1, retime_cap=0.0)
     if retime_window is not None:
         changes["retime_window"] = retime_window
+    if retime_cap is not None:
+        changes["retime_cap"] = retime_cap
     cfg = dataclasses.replace(cfg, **changes)
     if size:
         from .projection import VARIANTS

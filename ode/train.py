@@ -524,7 +524,7 @@ def train(
     whole: Exemplar = load_exemplar(exemplar_path, cfg.size, cfg.frames, cfg.t_start, cfg.t_end)
     own_times = whole.times
     if cfg.retime:
-        whole = retimed(whole, cfg.retime, cfg.retime_window)
+        whole = retimed(whole, cfg.retime, cfg.retime_window, cfg.retime_cap)
     exemplar = training_frames(whole, cfg.keyframes, cfg.until, cfg.t_start, cfg.t_end)
     features = load_features(
         cfg.features, seed=cfg.seed, fallback=cfg.fallback_features, exemplar=exemplar.frames, weights=weights

@@ -68,6 +68,13 @@ def _odd(v: str) -> int:
     return n
 
 
+def _cap(v: str) -> float:
+    x = float(v)
+    if not math.isfinite(x) or not (x == 0 or x >= 1):
+        raise argparse.ArgumentTypeError(f"must be 0 (no bound) or at least 1, got {v}")
+    return x
+
+
 def _port(v: str) -> int:
     n = int(v)
     if not 0 <= n <= 65535:
@@ -205,6 +212,13 @@ def _add_train(sub, shared) -> None:
         help="measure the retiming's change on each pixel's running median over W frames (odd), so that a flash or "
         "a dark frame shorter than W//2+1 frames takes no time from the rest (default: the preset's, 1: the frames "
         "as captured)",
+    )
+    t.add_argument(
+        "--retime-cap",
+        type=_cap,
+        metavar="X",
+        help="bound each frame interval of the retiming at X times its own share of the time (X >= 1), so one jump "
+        "(a first frame unlike the rest) leaves the process its time (default: the preset's, 0: no bound)",
     )
     t.add_argument(
         "--resume",
@@ -451,6 +465,7 @@ def cmd_train(a) -> dict:
         iters=a.iters,
         retime=a.retime,
         retime_window=a.retime_window,
+        retime_cap=a.retime_cap,
         **identity,
     )
     res = train(a.exemplar, a.out, cfg, resume=a.resume, extend_to=a.iters if a.resume else None, weights=a.weights)

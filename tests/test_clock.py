@@ -30,6 +30,13 @@ def test_change_times_closed_forms():
     own = np.array([0.0, 0.5, 3.0], np.float32)
     np.testing.assert_allclose(change_times(own, np.array([2.0, 0.0]), 0.5), [0, 0.25 * 3 / 3 + 1.5, 3], atol=1e-6)
     np.testing.assert_allclose(change_times(own, np.zeros(2), 0.5), own, atol=1e-6)
+    # a cap: the middle interval (2.5 of 3) is bounded at twice its own third, the time above it goes to the others
+    np.testing.assert_allclose(change_times(times, np.array([0.0, 3.0, 0.0]), 0.5, 2.0), [0, 0.5, 2.5, 3], atol=1e-6)
+    np.testing.assert_allclose(change_times(times, np.array([0.0, 3.0, 0.0]), 0.9, 1.5), [0, 0.75, 2.25, 3], atol=1e-6)
+    np.testing.assert_allclose(change_times(times, np.array([0.0, 3.0, 0.0]), 0.9, 1.0), times, atol=1e-6)
+    # spread by the others' shares: a first jump (half the span) bounded at 2x its fifth, the rest keep their ratios
+    cut = np.diff(change_times(np.arange(6.0, dtype=np.float32), np.array([20.0, 1.0, 3.0, 1.0, 0.0]), 0.5, 2.0))
+    np.testing.assert_allclose(cut, [2.0, 0.72, 0.96, 0.72, 0.6], atol=1e-5)
 
 
 def test_clock_maps_both_ways_and_is_absent_for_runs_on_their_own_times():
@@ -48,7 +55,7 @@ def test_clock_leaves_times_outside_its_span_alone():
 
 def test_retimed_gives_a_jump_in_appearance_its_share_of_the_time():
     """Five grey frames, then five white: all the change is in one interval, so with share 0.5 that interval
-    takes half the span plus its ninth of the other half."""
+    takes half the span plus its ninth of the other half; capped at 3x, three ninths."""
     frames = np.concatenate([np.full((5, 16, 16, 3), 0.3), np.full((5, 16, 16, 3), 0.9)]).astype(np.float32)
     frames += np.random.default_rng(0).normal(0, 0.02, frames.shape).astype(np.float32)  # same texture, fresh noise
     ex = Exemplar(frames=frames, times=np.linspace(0, 5, 10, dtype=np.float32), source="test")
@@ -58,6 +65,8 @@ def test_retimed_gives_a_jump_in_appearance_its_share_of_the_time():
     assert r.times[0] == 0 and r.times[-1] == 5 and np.all(np.diff(r.times) > 0)
     assert r.times[5] - r.times[4] == pytest.approx(5 * (0.5 + 0.5 / 9), abs=0.02)
     np.testing.assert_array_equal(r.frames, ex.frames)
+    capped = np.diff(retimed(ex, 0.5, cap=3.0).times)  # the jump at three times its ninth, the rest near even
+    np.testing.assert_allclose(capped, np.where(np.arange(9) == 4, 3 * 5 / 9, 5 * (1 - 3 / 9) / 8), atol=1e-3)
 
 
 def test_a_running_median_keeps_a_step_and_drops_a_flicker():
@@ -138,6 +147,24 @@ def test_the_rgb_quick_and_long_presets_retime_unless_the_frames_are_held_out():
         configured("rgb", "quick", keyframes=5, retime=0.5).check()
 
 
+def test_the_retime_cap_goes_with_the_retiming():
+    """No preset bounds its retiming; ``--retime-cap`` does, key frames, ``until`` or ``--retime 0`` turn a cap off
+    with the retiming, and a cap below 1 (no clock fits it) or one without retiming fails the config's check."""
+    from ndae.ode.config import configured
+
+    assert all(configured(k, p).retime_cap == 0.0 for k in ("rgb", "svbrdf") for p in ("quick", "long", "direct"))
+    capped = configured("svbrdf", "quick", retime=0.5, retime_cap=4.0)
+    assert (capped.retime, capped.retime_cap) == (0.5, 4.0)
+    capped.check()
+    for off in (configured("rgb", "quick", keyframes=5, retime_cap=None), configured("rgb", "quick", retime=0.0)):
+        assert (off.retime, off.retime_cap) == (0.0, 0.0)
+    for bad in (0.5, float("nan")):
+        with pytest.raises(ConfigError, match="^field 'retime_cap' must be 0 .no bound., or at least 1"):
+            configured("rgb", "quick", retime_cap=bad).check()
+    with pytest.raises(ConfigError, match="^field 'retime_cap' must be 0 .no bound.*with retime 0.0"):
+        configured("svbrdf", "quick", retime_cap=4.0).check()
+
+
 def test_the_retime_window_is_the_presets_unless_asked_and_goes_with_the_retiming():
     """``--retime-window`` sets the window; key frames or ``until`` turn the retiming off and its window with it,
     and a window asked for beside them fails the config's check."""
@@ -153,13 +180,15 @@ def test_the_retime_window_is_the_presets_unless_asked_and_goes_with_the_retimin
         configured("rgb", "quick", until=0.6, retime_window=3).check()
 
 
-def test_train_passes_its_retime_window_to_the_run(tmp_path, monkeypatch):
+def test_train_passes_its_retime_window_and_cap_to_the_run(tmp_path, monkeypatch):
     import ndae.ode.train
 
     got, done = {}, {"iters_done": 0, "iters_total": 7500, "final_loss": None, "features": "exemplar-pca-v1"}
     monkeypatch.setattr(ndae.ode.train, "train", lambda ex, out, cfg, **kw: got.update(cfg=cfg) or done)
     assert main(["train", "x.gif", "--out", str(tmp_path / "r"), "--preset", "long", "--retime-window", "3"]) == 0
     assert (got["cfg"].preset, got["cfg"].retime, got["cfg"].retime_window) == ("long", 0.5, 3)
+    args = ["train", "x.gif", "--out", str(tmp_path / "s"), "--retime-cap", "2.5"]
+    assert main(args) == 0 and (got["cfg"].retime, got["cfg"].retime_cap) == (0.5, 2.5)
 
 
 def test_a_retime_window_without_retiming_stops_train_in_one_line(trained_run, tmp_path, capsys):
@@ -177,9 +206,10 @@ def test_a_retime_window_without_retiming_stops_train_in_one_line(trained_run, t
 @pytest.mark.parametrize(
     "option, value, message",
     [("--retime", v, f"must be a share in [0, 1), got {v}") for v in ("1", "-0.1", "nan")]
-    + [("--retime-window", v, f"must be an odd number of frames (1, 3, 5, ...), got {v}") for v in ("2", "0", "-1")],
+    + [("--retime-window", v, f"must be an odd number of frames (1, 3, 5, ...), got {v}") for v in ("2", "0", "-1")]
+    + [("--retime-cap", v, f"must be 0 (no bound) or at least 1, got {v}") for v in ("0.5", "-1", "inf")],
 )
-def test_a_bad_retime_or_window_is_a_one_line_usage_error(option, value, message, tmp_path, capsys):
+def test_a_bad_retime_window_or_cap_is_a_one_line_usage_error(option, value, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["train", "x.gif", "--out", str(tmp_path / "r"), option, value])
     err = capsys.readouterr().err.strip().splitlines()
