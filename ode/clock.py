@@ -39,12 +39,11 @@ def change_times(
     many times its own share, the time above it spread over the other intervals by their shares (0: no bound), so
     one jump (a first frame unlike the rest) cannot take the clock from the whole process."""
     steps = np.diff(np.asarray(times, np.float64))
-    own = steps / steps.sum()
     changes = np.maximum(np.asarray(changes, np.float64), 0.0)
     total = changes.sum()
-    mix = (1.0 - share) * own + (share * changes / total if total > 0 else share * own)
+    mix = (1.0 - share) * steps / steps.sum() + (share * changes / total if total > 0 else share * steps / steps.sum())
     if cap:
-        bound = cap * own
+        bound = cap * steps / steps.sum()
         while (over := mix > bound * (1 + 1e-12)).any():
             excess = (mix[over] - bound[over]).sum()
             mix[over] = bound[over]
