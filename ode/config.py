@@ -155,6 +155,10 @@ class TrainConfig:
     # captured): a flicker shorter than half the window, which the capture undoes, is not counted as change
     retime_cap: float = 0.0  # >= 1: no frame interval takes more than this many times its own share of the time (0:
     # no bound), so one jump cannot take the clock from the rest of the process
+    # a distilled run: its teacher trains on the frames' own times, not the retimed ones, and the distil phases ask it
+    # for its state at the frame time each of the ODE's times stands for. Retiming eases the ODE's field; a direct map
+    # integrates nothing, and on copper_patinating one trained on the retimed frames misled its ODE
+    teacher_own_times: bool = False
     # svBRDF only: the ODE runs at crop size; each iteration averages ``crops`` random crops (local loss) or pixel
     # shuffles (init loss) of the size x size exemplar frame
     crop: int = 0
@@ -193,8 +197,12 @@ class TrainConfig:
 
     def teacher_config(self) -> TrainConfig:
         """The zeroth-order run the ``distil`` phases learn from: this config, order 0, on ``teacher_phases``, without
-        the kinetic-energy penalty (it weighs the ODE's trajectory; the zeroth-order model has none)."""
-        return dataclasses.replace(self, order=0, phases=self.teacher_phases, teacher_phases=(), kinetic=0.0)
+        the kinetic-energy penalty (it weighs the ODE's trajectory; the zeroth-order model has none), and with
+        ``teacher_own_times`` not retimed."""
+        own = dict(retime=0.0, retime_window=1, retime_cap=0.0) if self.teacher_own_times else {}
+        return dataclasses.replace(
+            self, order=0, phases=self.teacher_phases, teacher_phases=(), kinetic=0.0, teacher_own_times=False, **own
+        )
 
     def locate(self, it: int) -> tuple[int, int]:
         """The index of the phase iteration ``it`` belongs to and ``it``'s index in that phase (the last phase for
@@ -326,6 +334,8 @@ class TrainConfig:
                 f"field 'retime_cap' must be 0 (no bound), or at least 1 with 'retime' on (an interval's bound, in "
                 f"its own shares of the time), got {self.retime_cap!r} with retime {self.retime!r}"
             )
+        if self.teacher_own_times and not self.teacher_phases:
+            raise ConfigError("field 'teacher_own_times' is on but the run has no 'teacher_phases' (no teacher)")
         if self.retime and (self.keyframes or self.until < 1):
             raise ConfigError(
                 "field 'retime' needs every frame (no keyframes, until 1): it measures the change between all of "
@@ -596,10 +606,18 @@ _SVBRDF_DIRECT = dataclasses.replace(
 # 13-15 minutes in all. With the RGB quick preset's `seeded` first frame copper_patinating's Gram fell (0.0204 ->
 # 0.0160) but the field stiffened (96 solver steps per trajectory, 19 minutes); the kinetic penalty at 0.1 kept it at
 # 21 steps and took the gain with it, at 0.02 too (docs/quality.md, "Four more levers").
+# The ODE trains on the frames retimed by half, no interval above 4x its share of the time, and its teacher on the
+# frames' own times: on the frames' own times the ODE lagged honeycomb_melting's melt, a tenth of the time, where its
+# teacher did not (time order 0.84 against 0.96); with both retimed, copper_patinating's ODE drifted from its teacher
+# late in the process (structure 0.08, Gram 0.0088 -> 0.0282); with the teacher on its own times both hold
+# (docs/quality.md, "The ODE retimed, its teacher not").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
     teacher_phases=_SVBRDF_TEACHER_PHASES,
     phases=(PhaseConfig("distil", 3850, 11, lr=1e-3),),
+    retime=0.5,
+    retime_cap=4.0,
+    teacher_own_times=True,
 )
 
 

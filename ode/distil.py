@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .projection import Model
@@ -22,13 +24,26 @@ TEACHER = "teacher"  # the teacher's run folder, inside the run that learns from
 
 
 class Teacher(eqx.Module):
-    """A trained zeroth-order model; its states are cut to the ``shown`` channels (the free ones are the ODE's)."""
+    """A trained zeroth-order model; its states are cut to the ``shown`` channels (the free ones are the ODE's).
+    ``clock``: matching knots (the ODE's frame times, the teacher's), piecewise linear between them, where the two
+    trained the frames at different times (``teacher_own_times`` on a retimed run); None: the same times."""
 
     model: Model
     shown: int = eqx.field(static=True)
+    clock: tuple[Float[Array, " n"], Float[Array, " n"]] | None = None
 
     def state(self, noise: Float[Array, "s s c"], t: Float[Array, ""]) -> Float[Array, "s s k"]:
+        if self.clock is not None:
+            t = jnp.interp(t, *self.clock)
         return self.model(t, noise)[..., : self.shown]
+
+
+def teacher_clock(
+    student: Float[np.ndarray, " n"], teacher: Float[np.ndarray, " n"]
+) -> tuple[Float[Array, " n"], Float[Array, " n"]] | None:
+    """A :class:`Teacher`'s clock from the frame times the ODE and the teacher trained on (None where they agree)."""
+    student, teacher = np.asarray(student, np.float32), np.asarray(teacher, np.float32)
+    return None if np.array_equal(student, teacher) else (jnp.asarray(student), jnp.asarray(teacher))
 
 
 @eqx.filter_jit

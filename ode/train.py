@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jaxtyping import Array, PRNGKeyArray
+from jaxtyping import Array, Float, PRNGKeyArray
 
 from . import __version__
 from .checkpoint import (
@@ -50,7 +50,7 @@ from .checkpoint import (
 )
 from .clock import retimed
 from .config import PhaseConfig, TrainConfig
-from .distil import TEACHER, Teacher, teacher_state, teacher_states
+from .distil import TEACHER, Teacher, teacher_clock, teacher_state, teacher_states
 from .dynamics import Dynamics, make_dynamics
 from .exemplar import Exemplar, load_exemplar, training_frames
 from .features import WeightsSource, load_features
@@ -437,7 +437,7 @@ class _Compiling:
     slowed the teacher by most of what it saved). Started only where the teacher has iterations left and both runs'
     memory fits at once. A failure here is left to the ODE's own first step, which compiles the same again."""
 
-    def __init__(self, run: Path, cfg: TrainConfig, features, exemplar: Exemplar, start: int):
+    def __init__(self, run: Path, cfg: TrainConfig, features, exemplar: Exemplar, start: int, clock) -> None:
         self.stop = threading.Event()
         self.thread = threading.Thread(target=lambda: None)  # started only if replaced below
         teacher_cfg = cfg.teacher_config()
@@ -451,6 +451,7 @@ class _Compiling:
         stand_in = Teacher(
             _zeros_of(init, teacher_cfg.unet, jax.random.PRNGKey(0)),
             make_variant(cfg, features).shown_channels(cfg),
+            clock,  # the teacher's, so its programs are the ones the ODE then runs
         )
         loop = _ode_loop(run, cfg, features, exemplar, make_optimizer(cfg.lr), stand_in)
 
@@ -542,9 +543,10 @@ def train(
         teacher = None
         if cfg.teacher_phases:
             left = None if time_budget is None else time_budget - (time.perf_counter() - started)
-            compiling = _Compiling(run, cfg, features, exemplar, start)
+            clock = teacher_clock(whole.times, own_times if cfg.teacher_own_times else whole.times)
+            compiling = _Compiling(run, cfg, features, exemplar, start, clock)
             try:
-                teacher, result["teacher"] = _teacher(exemplar_path, run, cfg, progress, left, weights)
+                teacher, result["teacher"] = _teacher(exemplar_path, run, cfg, progress, left, weights, whole.times)
             except BaseException:
                 compiling.cancel()
                 raise
@@ -576,10 +578,17 @@ def train(
 
 
 def _teacher(
-    exemplar_path, run: Path, cfg: TrainConfig, progress: bool, time_budget: float | None, weights: WeightsSource
+    exemplar_path,
+    run: Path,
+    cfg: TrainConfig,
+    progress: bool,
+    time_budget: float | None,
+    weights: WeightsSource,
+    times: Float[np.ndarray, " n"],
 ) -> tuple[Teacher | None, dict[str, Any]]:
     """Train (or resume) the zeroth-order teacher of ``cfg`` in ``run/teacher``; (the trained teacher, or None when
-    ``time_budget`` ended its training early; its :func:`train` result)."""
+    ``time_budget`` ended its training early; its :func:`train` result). ``times``: the ODE's frame times, which
+    the teacher's clock maps onto the ones it trained on."""
     folder = run / TEACHER
     done = train(
         exemplar_path,
@@ -595,4 +604,5 @@ def _teacher(
     from .sample import load_run  # sample imports this module
 
     trained = load_run(folder)
-    return Teacher(trained.model, trained.variant.shown_channels(trained.config)), done
+    clock = teacher_clock(times, np.asarray(trained.meta["exemplar_times"], np.float32))
+    return Teacher(trained.model, trained.variant.shown_channels(trained.config), clock), done

@@ -172,6 +172,11 @@ def tiny_svbrdf_config(**changes):
         frames=10,
         unet=UNetConfig(channels=18, widths=(8, 16), attention=False),
         features="random",
+        # the frames' own times, which the checks on these runs pair with (retiming: test_clock, a teacher on its
+        # own times: test_distil)
+        retime=0.0,
+        retime_cap=0.0,
+        teacher_own_times=False,
     )
     return dataclasses.replace(cfg, **changes)
 

@@ -141,28 +141,35 @@ def test_the_rgb_quick_and_long_presets_retime_unless_the_frames_are_held_out():
     assert configured("rgb", "quick").retime == 0.5 and configured("rgb", "long").retime == 0.5
     assert configured("rgb", "long", keyframes=9).retime == 0.0 and configured("svbrdf", "long").retime == 0.0
     assert configured("rgb", "quick", keyframes=5).retime == 0.0 and configured("rgb", "quick", until=0.6).retime == 0.0
-    assert configured("rgb", "quick", retime=0.25).retime == 0.25 and configured("svbrdf", "quick").retime == 0.0
+    assert configured("rgb", "quick", retime=0.25).retime == 0.25 and configured("svbrdf", "quick").retime == 0.5
+    assert configured("svbrdf", "quick", until=0.6).retime == 0.0 and configured("svbrdf", "direct").retime == 0.0
     assert configured("rgb", "paper").retime == 0.0 and configured("rgb", "direct").retime == 0.0
     with pytest.raises(ConfigError, match="field 'retime' needs every frame"):
         configured("rgb", "quick", keyframes=5, retime=0.5).check()
 
 
 def test_the_retime_cap_goes_with_the_retiming():
-    """No preset bounds its retiming; ``--retime-cap`` does, key frames, ``until`` or ``--retime 0`` turn a cap off
-    with the retiming, and a cap below 1 (no clock fits it) or one without retiming fails the config's check."""
+    """The svBRDF quick preset bounds its retiming at 4, no other preset does; ``--retime-cap`` sets a bound, key
+    frames, ``until`` or ``--retime 0`` turn a cap off with the retiming, and a cap below 1 (no clock fits it) or one
+    without retiming fails the config's check."""
     from ndae.ode.config import configured
 
-    assert all(configured(k, p).retime_cap == 0.0 for k in ("rgb", "svbrdf") for p in ("quick", "long", "direct"))
-    capped = configured("svbrdf", "quick", retime=0.5, retime_cap=4.0)
+    caps = {(k, p): configured(k, p).retime_cap for k in ("rgb", "svbrdf") for p in ("quick", "long", "direct")}
+    assert caps.pop(("svbrdf", "quick")) == 4.0 and set(caps.values()) == {0.0}
+    capped = configured("rgb", "quick", retime=0.5, retime_cap=4.0)
     assert (capped.retime, capped.retime_cap) == (0.5, 4.0)
     capped.check()
+    assert (
+        configured("svbrdf", "quick", retime=0.0).retime_cap,
+        configured("svbrdf", "quick", keyframes=5).retime_cap,
+    ) == (0.0, 0.0)
     for off in (configured("rgb", "quick", keyframes=5, retime_cap=None), configured("rgb", "quick", retime=0.0)):
         assert (off.retime, off.retime_cap) == (0.0, 0.0)
     for bad in (0.5, float("nan")):
         with pytest.raises(ConfigError, match="^field 'retime_cap' must be 0 .no bound., or at least 1"):
             configured("rgb", "quick", retime_cap=bad).check()
     with pytest.raises(ConfigError, match="^field 'retime_cap' must be 0 .no bound.*with retime 0.0"):
-        configured("svbrdf", "quick", retime_cap=4.0).check()
+        configured("svbrdf", "direct", retime_cap=4.0).check()
 
 
 def test_the_retime_window_is_the_presets_unless_asked_and_goes_with_the_retiming():

@@ -13,9 +13,9 @@ from conftest import COPPER, RUSTING_STEEL, tiny_rgb_config, tiny_svbrdf_config
 
 from ndae.ode.checkpoint import load_config
 from ndae.ode.config import LOSS_WEIGHTS, ConfigError, PhaseConfig, TrainConfig, preset
-from ndae.ode.distil import TEACHER
+from ndae.ode.distil import TEACHER, Teacher, teacher_clock
 from ndae.ode.losses import distil
-from ndae.ode.projection import make_variant
+from ndae.ode.projection import Model, make_variant
 from ndae.ode.sample import load_run
 from ndae.ode.train import train
 
@@ -324,3 +324,68 @@ def test_the_odes_programs_compile_while_its_teacher_trains(tmp_path, monkeypatc
     monkeypatch.setattr(train_module._Compiling, "__init__", lambda self, *args: setattr(self, "thread", unstarted))
     train(RUSTING_STEEL, tmp_path / "cold", cfg, progress=False)
     _same_run(tmp_path / "warm", tmp_path / "cold")
+
+
+class _Step(Model):
+    """A stand-in teacher model (no field) whose state is 0 up to t = 7 and 1 after it."""
+
+    def __call__(self, t, noise):
+        return jnp.broadcast_to(jnp.where(t > 7.0, 1.0, 0.0), noise.shape)
+
+
+def test_a_teachers_clock_maps_the_odes_times_onto_its_own():
+    """ODE frames at 0, 2, 10 that the teacher trained at 0, 7, 10: the teacher's step at its t = 7 comes at the
+    ODE's t = 2, and between the knots the times map linearly (ODE 6 -> 7 + 4/8 x 3 = 8.5)."""
+    clock = teacher_clock(np.array([0.0, 2.0, 10.0]), np.array([0.0, 7.0, 10.0]))
+    teacher, noise = Teacher(_Step(None, {}), shown=2, clock=clock), jnp.zeros((2, 2, 3))
+    assert [float(teacher.state(noise, jnp.float32(t))[0, 0, 0]) for t in (1.9, 2.1, 6.0)] == [0.0, 1.0, 1.0]
+    assert teacher.state(noise, jnp.float32(1.0)).shape == (2, 2, 2)
+    assert float(jnp.interp(6.0, *clock)) == pytest.approx(8.5)
+    assert teacher_clock(np.array([0.0, 2.0, 10.0]), np.array([0.0, 2.0, 10.0])) is None  # the same times: none
+
+
+def test_a_teacher_on_its_own_times_is_not_retimed():
+    quick = preset("svbrdf", "quick")
+    assert (quick.retime, quick.retime_cap, quick.teacher_own_times) == (0.5, 4.0, True)
+    teacher = quick.teacher_config()
+    assert (teacher.retime, teacher.retime_window, teacher.retime_cap, teacher.teacher_own_times) == (
+        0.0,
+        1,
+        0.0,
+        False,
+    )
+    both = dataclasses.replace(quick, teacher_own_times=False).teacher_config()  # the teacher retimed as the ODE is
+    assert (both.retime, both.retime_cap) == (0.5, 4.0)
+    rgb = preset("rgb", "quick")
+    assert not rgb.teacher_own_times and rgb.teacher_config().retime == rgb.retime == 0.5
+    with pytest.raises(ConfigError, match="^field 'teacher_own_times' is on but the run has no 'teacher_phases'"):
+        dataclasses.replace(preset("svbrdf", "direct"), teacher_own_times=True).check()
+
+
+def test_a_retimed_run_learns_from_a_teacher_on_the_frames_own_times(distilled, tmp_path):
+    """The tiny distilled run retimed by half with ``teacher_own_times``: its teacher is the run on the frames' own
+    times to the bit, and the ODE asks it for the state at the frame time each of its times stands for."""
+    from ndae.ode.features import WeightsSource
+    from ndae.ode.train import _teacher
+
+    root, cfg, _ = distilled
+    own_cfg = dataclasses.replace(cfg, retime=0.5, teacher_own_times=True)
+    train(COPPER, tmp_path / "run", own_cfg, progress=False)
+    teacher_file = f"{TEACHER}/checkpoint.ndae"
+    assert (tmp_path / "run" / teacher_file).read_bytes() == (root / "straight" / teacher_file).read_bytes()
+    meta = json.loads((tmp_path / "run" / "config.json").read_text())
+    teacher_meta = json.loads((tmp_path / "run" / TEACHER / "config.json").read_text())
+    assert teacher_meta["retime"] == 0.0 and teacher_meta["exemplar_times"] == meta["exemplar_clock"]
+    ode_times = np.asarray(meta["exemplar_times"], np.float32)
+    assert np.abs(ode_times - np.asarray(meta["exemplar_clock"])).max() > 0.05  # the ODE's frames are retimed
+    args = (COPPER, tmp_path / "run", own_cfg, False, None, WeightsSource())
+    teacher, done = _teacher(*args, ode_times)  # the finished teacher, loaded
+    assert done["iters_done"] == done["iters_total"] and teacher.clock is not None
+    noise = jax.random.normal(jax.random.PRNGKey(3), (cfg.crop, cfg.crop, cfg.unet.channels))
+    for k in (2, 5):
+        own = jnp.float32(meta["exemplar_clock"][k])
+        want = np.asarray(teacher.model(own, noise)[..., : teacher.shown])
+        assert np.asarray(teacher.state(noise, jnp.float32(ode_times[k]))) == pytest.approx(want, abs=1e-5)
+    plain_times = json.loads((root / "straight" / "config.json").read_text())["exemplar_times"]
+    plain, _ = _teacher(COPPER, root / "straight", cfg, False, None, WeightsSource(), np.asarray(plain_times))
+    assert plain.clock is None  # a run on its teacher's times: no clock
