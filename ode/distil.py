@@ -7,7 +7,9 @@ the direct map cannot give. A run with ``teacher_phases`` trains that model firs
 of its own: resumable, its log and previews there), then its ``distil`` phases follow Alg. 1 as every phase does,
 with one change: the target of iteration k of a refresh cycle is the teacher's state for the cycle's noise at the
 iteration's time, not an exemplar frame (the mean squared difference of the channels with a meaning, ode.losses.distil).
-The cycle's noise is drawn from its first iteration's key, so a resumed run draws the same without storing it.
+The cycle's noise is drawn from its first iteration's key, so a resumed run draws the same without storing it. A
+retimed run's teacher may train on the frames' own times instead (``teacher_own_times``); its clock then maps each of
+the ODE's times onto the frame time it stands for.
 """
 
 from __future__ import annotations

@@ -437,7 +437,9 @@ class _Compiling:
     slowed the teacher by most of what it saved). Started only where the teacher has iterations left and both runs'
     memory fits at once. A failure here is left to the ODE's own first step, which compiles the same again."""
 
-    def __init__(self, run: Path, cfg: TrainConfig, features, exemplar: Exemplar, start: int, clock) -> None:
+    def __init__(
+        self, run: Path, cfg: TrainConfig, features, exemplar: Exemplar, start: int, clock: tuple[Array, Array] | None
+    ) -> None:
         self.stop = threading.Event()
         self.thread = threading.Thread(target=lambda: None)  # started only if replaced below
         teacher_cfg = cfg.teacher_config()
