@@ -362,12 +362,16 @@ def test_a_teacher_on_its_own_times_is_not_retimed():
         dataclasses.replace(preset("svbrdf", "direct"), teacher_own_times=True).check()
 
 
-def test_a_retimed_run_learns_from_a_teacher_on_the_frames_own_times(distilled, tmp_path):
+def test_a_retimed_run_learns_from_a_teacher_on_the_frames_own_times(distilled, tmp_path, monkeypatch):
     """The tiny distilled run retimed by half with ``teacher_own_times``: its teacher is the run on the frames' own
-    times to the bit, and the ODE asks it for the state at the frame time each of its times stands for."""
+    times to the bit, and the ODE's targets are the teacher's states at the frame time each of its times stands for
+    (the teacher every distil step asks, recorded)."""
+    import ndae.ode.train as train_module
     from ndae.ode.features import WeightsSource
-    from ndae.ode.train import _teacher
 
+    asked = []
+    original = train_module.teacher_state
+    monkeypatch.setattr(train_module, "teacher_state", lambda t, *args: asked.append(t) or original(t, *args))
     root, cfg, _ = distilled
     own_cfg = dataclasses.replace(cfg, retime=0.5, teacher_own_times=True)
     train(COPPER, tmp_path / "run", own_cfg, progress=False)
@@ -376,16 +380,17 @@ def test_a_retimed_run_learns_from_a_teacher_on_the_frames_own_times(distilled, 
     meta = json.loads((tmp_path / "run" / "config.json").read_text())
     teacher_meta = json.loads((tmp_path / "run" / TEACHER / "config.json").read_text())
     assert teacher_meta["retime"] == 0.0 and teacher_meta["exemplar_times"] == meta["exemplar_clock"]
-    ode_times = np.asarray(meta["exemplar_times"], np.float32)
-    assert np.abs(ode_times - np.asarray(meta["exemplar_clock"])).max() > 0.05  # the ODE's frames are retimed
-    args = (COPPER, tmp_path / "run", own_cfg, False, None, WeightsSource())
-    teacher, done = _teacher(*args, ode_times)  # the finished teacher, loaded
-    assert done["iters_done"] == done["iters_total"] and teacher.clock is not None
+    ode_times, own_times = (np.asarray(meta[k], np.float32) for k in ("exemplar_times", "exemplar_clock"))
+    assert np.abs(ode_times - own_times).max() > 0.05  # the ODE's frames are retimed
+    teacher = asked[-1]
+    assert len(asked) >= cfg.iters and all(t is teacher for t in asked[-cfg.iters :])
+    assert [np.asarray(k).tolist() for k in teacher.clock] == [ode_times.tolist(), own_times.tolist()]
     noise = jax.random.normal(jax.random.PRNGKey(3), (cfg.crop, cfg.crop, cfg.unet.channels))
     for k in (2, 5):
-        own = jnp.float32(meta["exemplar_clock"][k])
-        want = np.asarray(teacher.model(own, noise)[..., : teacher.shown])
+        want = np.asarray(teacher.model(jnp.float32(own_times[k]), noise)[..., : teacher.shown])
         assert np.asarray(teacher.state(noise, jnp.float32(ode_times[k]))) == pytest.approx(want, abs=1e-5)
     plain_times = json.loads((root / "straight" / "config.json").read_text())["exemplar_times"]
-    plain, _ = _teacher(COPPER, root / "straight", cfg, False, None, WeightsSource(), np.asarray(plain_times))
+    plain, _ = train_module._teacher(
+        COPPER, root / "straight", cfg, False, None, WeightsSource(), np.asarray(plain_times)
+    )
     assert plain.clock is None  # a run on its teacher's times: no clock

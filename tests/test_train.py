@@ -348,5 +348,8 @@ def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
     else:  # the svBRDF long ODE trains on the frames, on the schedule of the quick preset's teacher, whole frames last
         assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
         assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
-    same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops", "retime")
+        # on the frames' own times, as quick's teacher (quick's ODE retimes: test_distil)
+        assert (long.retime, long.retime_cap, quick.teacher_config().retime) == (0.0, 0.0, 0.0)
+    same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops")
     assert all(getattr(long, f) == getattr(quick, f) for f in same)
+    assert kind == "svbrdf" or long.retime == quick.retime == 0.5
