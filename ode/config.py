@@ -565,28 +565,6 @@ _SVBRDF_SMALL = dataclasses.replace(
     warmup="direct",
 )
 
-# long: as for RGB, the quick recipe at twice the resolution (128^2 frames, 64^2 crops) with the seeded one-pass
-# first frame and a third network level, so the receptive field keeps its size relative to the texture; trained on
-# the frames, coarse to fine as above, its last 600 local iterations on the whole 128^2 frame (3.4x a crop
-# iteration's cost). About an hour on 2 cores (docs/quality.md). Distilled from a zeroth-order teacher at
-# 128^2 (the `direct` schedule, then 3,850 distil iterations: 55 minutes) it was worse on copper_patinating (structure
-# 0.68, Gram 0.0161 -> 0.0199): the regression blurred the teacher's patches, which score as this preset does.
-_SVBRDF_LONG = dataclasses.replace(
-    _SVBRDF_SMALL,
-    preset="long",
-    size=128,
-    crop=64,
-    unet=UNetConfig(channels=18, widths=(16, 32, 64), attention=False),
-    phases=(
-        PhaseConfig("init", 120, 1, lr=2e-3),
-        PhaseConfig("local", 3800, 6, fresh_optimizer=True, lr=5e-4),
-        PhaseConfig("local", 600, 6, crop=128, crops=1, lr=5e-4),
-    ),
-    plateau_patience=300,
-    checkpoint_every=50,
-    warmup="seeded",
-)
-
 # direct: the zeroth-order model on the quick recipe, coarse to fine with more iterations (_SVBRDF_DIRECT_PHASES).
 _SVBRDF_DIRECT = dataclasses.replace(
     _SVBRDF_SMALL,
@@ -618,6 +596,22 @@ _SVBRDF_QUICK = dataclasses.replace(
     retime=0.5,
     retime_cap=4.0,
     teacher_own_times=True,
+)
+
+
+# long: the quick recipe with twice the network's width (32/64: 4x the convolutions' work), for teacher and ODE, and
+# twice the regression, on a cosine from 1e-3 to the floor (the plateau schedule halved the wide ODE's rate to the
+# floor by iteration 2,400 of 3,850), at quick's 64^2, so its figures compare with quick's directly: on
+# copper_patinating the wide teacher scores Gram 0.0063 against quick's teacher's 0.0085, and the ODE distilled from it
+# 0.0078 against 0.0094, better on the first frame and the colour path too, with a lower time order (0.95 against
+# 0.99, its teacher's 0.945); about 25 minutes on 2 cores. The long preset before it, the ODE on the frames at 128^2
+# without a teacher (53 minutes), and one distilled at 128^2 (the regression blurred the teacher's patches: structure
+# 0.68) are in docs/quality.md ("A wider svBRDF long preset").
+_SVBRDF_LONG = dataclasses.replace(
+    _SVBRDF_QUICK,
+    preset="long",
+    unet=UNetConfig(channels=18, widths=(32, 64), attention=False),
+    phases=(PhaseConfig("distil", 7700, 11, lr=1e-3, decay=7700),),
 )
 
 

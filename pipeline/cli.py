@@ -159,9 +159,9 @@ def _add_train(sub, shared) -> None:
         "--preset",
         choices=PRESET_NAMES,
         default="quick",
-        help="quick: ~10 min on 2 CPU cores; long: twice the quick size, ~20 min (RGB) / under an hour (svBRDF) on "
-        "2 cores; direct: the zeroth-order model (no ODE: no warm-up frames, no transfer), ~3-5 min on 2 cores; "
-        "paper: the paper's, for a GPU",
+        help="quick: ~10 min on 2 CPU cores; long: more work, ~20 min (RGB: twice the quick size) / ~25 min (svBRDF: "
+        "twice the width) on 2 cores; direct: the zeroth-order model (no ODE: no warm-up frames, no transfer), ~3-5 "
+        "min on 2 cores; paper: the paper's, for a GPU",
     )
     t.add_argument(
         "--iters",

@@ -139,7 +139,7 @@ def test_the_rgb_quick_and_long_presets_retime_unless_the_frames_are_held_out():
     from ndae.ode.config import configured
 
     assert configured("rgb", "quick").retime == 0.5 and configured("rgb", "long").retime == 0.5
-    assert configured("rgb", "long", keyframes=9).retime == 0.0 and configured("svbrdf", "long").retime == 0.0
+    assert configured("rgb", "long", keyframes=9).retime == 0.0 and configured("svbrdf", "long").retime == 0.5
     assert configured("rgb", "quick", keyframes=5).retime == 0.0 and configured("rgb", "quick", until=0.6).retime == 0.0
     assert configured("rgb", "quick", retime=0.25).retime == 0.25 and configured("svbrdf", "quick").retime == 0.5
     assert configured("svbrdf", "quick", until=0.6).retime == 0.0 and configured("svbrdf", "direct").retime == 0.0
@@ -149,13 +149,13 @@ def test_the_rgb_quick_and_long_presets_retime_unless_the_frames_are_held_out():
 
 
 def test_the_retime_cap_goes_with_the_retiming():
-    """The svBRDF quick preset bounds its retiming at 4, no other preset does; ``--retime-cap`` sets a bound, key
-    frames, ``until`` or ``--retime 0`` turn a cap off with the retiming, and a cap below 1 (no clock fits it) or one
-    without retiming fails the config's check."""
+    """The svBRDF quick and long presets bound their retiming at 4, no other preset does; ``--retime-cap`` sets a
+    bound, key frames, ``until`` or ``--retime 0`` turn a cap off with the retiming, and a cap below 1 (no clock fits
+    it) or one without retiming fails the config's check."""
     from ndae.ode.config import configured
 
     caps = {(k, p): configured(k, p).retime_cap for k in ("rgb", "svbrdf") for p in ("quick", "long", "direct")}
-    assert caps.pop(("svbrdf", "quick")) == 4.0 and set(caps.values()) == {0.0}
+    assert caps.pop(("svbrdf", "quick")) == caps.pop(("svbrdf", "long")) == 4.0 and set(caps.values()) == {0.0}
     capped = configured("rgb", "quick", retime=0.5, retime_cap=4.0)
     assert (capped.retime, capped.retime_cap) == (0.5, 4.0)
     capped.check()

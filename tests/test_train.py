@@ -328,28 +328,34 @@ def test_warmup_training_cleans_the_first_frame(tmp_path, warmup):
 
 
 @pytest.mark.parametrize("kind", ["rgb", "svbrdf"])
-def test_long_preset_is_the_quick_recipe_at_twice_the_size(kind):
+def test_long_preset_is_the_quick_recipe_with_more_work(kind):
+    """RGB long: quick's recipe at twice the size; svBRDF long: at quick's size, twice as wide, regressed twice as
+    long on a cosine (so its figures compare with quick's at the same size)."""
     from ndae.ode.config import preset
     from ndae.ode.projection import VARIANTS
 
     quick, long = preset(kind, "quick"), preset(kind, "long")
     long.check()
-    assert long.size == 2 * quick.size and long.crop == 2 * quick.crop
     assert VARIANTS[kind].ode_size(long) % long.unet.multiple == 0
-    assert long.warmup == "seeded" and quick.warmup == {"rgb": "seeded", "svbrdf": "direct"}[kind]
     assert long.order == quick.order == 1
     recipe = quick.teacher_phases
+    assert long.teacher_phases == recipe
     if kind == "rgb":  # quick's teacher and phases at 64^2, the regression penalised, the frame phase anchored
-        assert long.teacher_phases == recipe and long.kinetic == 0.0
+        assert long.size == 2 * quick.size and long.unet == quick.unet
+        assert long.warmup == quick.warmup == "seeded" and long.kinetic == 0.0
         got = [(p.loss, p.refresh, p.lr, p.kinetic, p.anchor) for p in long.phases]
         assert got == [("distil", 11, 1e-3, 0.1, 0.0), ("global", 6, 1e-4, None, 0.1)]
         assert [long.at_phase(p).kinetic for p in long.phases] == [0.1, 0.0]
         assert long.iters > quick.iters and long.lr_min < quick.lr_min
-    else:  # the svBRDF long ODE trains on the frames, on the schedule of the quick preset's teacher, whole frames last
-        assert [p.loss for p in long.phases] == [p.loss for p in recipe] and not long.teacher_phases
-        assert [p.crop and p.crop * 2 for p in recipe] == [p.crop for p in long.phases]
-        # on the frames' own times, as quick's teacher (quick's ODE retimes: test_distil)
-        assert (long.retime, long.retime_cap, quick.teacher_config().retime) == (0.0, 0.0, 0.0)
-    same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops")
-    assert all(getattr(long, f) == getattr(quick, f) for f in same)
-    assert kind == "svbrdf" or long.retime == quick.retime == 0.5
+    else:  # the svBRDF long teacher and ODE are quick's, twice as wide, the regression twice as long on a cosine
+        assert (long.size, long.crop, long.warmup) == (quick.size, quick.crop, quick.warmup) == (64, 32, "direct")
+        assert long.unet.widths == tuple(2 * w for w in quick.unet.widths) and long.unet.channels == quick.unet.channels
+        assert long.teacher_config().unet == long.unet and quick.teacher_config().unet == quick.unet
+        ((distil,),) = [long.phases]
+        assert (distil.loss, distil.refresh, distil.lr) == (quick.phases[0].loss, quick.phases[0].refresh, 1e-3)
+        assert distil.iters == 2 * quick.phases[0].iters and distil.decay == distil.iters
+        assert long.lr_min == quick.lr_min and long.iters == 2 * quick.iters
+        same = ("retime", "retime_cap", "teacher_own_times", "colour_weight", "crop", "crops")
+        assert all(getattr(long, f) == getattr(quick, f) for f in same) and long.teacher_own_times
+    same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops", "retime")
+    assert all(getattr(long, f) == getattr(quick, f) for f in same) and long.retime == 0.5
