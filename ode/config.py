@@ -602,9 +602,10 @@ _SVBRDF_QUICK = dataclasses.replace(
 # long: the quick recipe with twice the network's width (32/64: 4x the convolutions' work), for teacher and ODE, and
 # twice the regression, on a cosine from 1e-3 to the floor (the plateau schedule halved the wide ODE's rate to the
 # floor by iteration 2,400 of 3,850), at quick's 64^2, so its figures compare with quick's directly: on
-# copper_patinating the wide teacher scores Gram 0.0063 against quick's teacher's 0.0085, and the ODE distilled from it
-# 0.0078 against 0.0094, better on the first frame and the colour path too, with a lower time order (0.95 against
-# 0.99, its teacher's 0.945); about 25 minutes on 2 cores. The long preset before it, the ODE on the frames at 128^2
+# copper_patinating seed 0 the wide teacher scores Gram 0.0063 against quick's teacher's 0.0085; on three seeds the
+# long preset's ODE scores Gram 0.0112 against quick's 0.0148 and holds structure on seed 2, where quick's narrow ODE
+# drifts from a teacher that passes (0.17), the same time order, better on every other figure but the first frame's
+# patch score (0.032 against 0.026); 21-25 minutes on 2 cores. The long preset before it, the ODE on the frames at 128^2
 # without a teacher (53 minutes), and one distilled at 128^2 (the regression blurred the teacher's patches: structure
 # 0.68) are in docs/quality.md ("A wider svBRDF long preset").
 _SVBRDF_LONG = dataclasses.replace(
