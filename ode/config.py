@@ -605,13 +605,13 @@ _SVBRDF_QUICK = dataclasses.replace(
 # copper_patinating seed 0 the wide teacher scores Gram 0.0063 against quick's teacher's 0.0085; on three seeds the
 # long preset's ODE scores Gram 0.0112 against quick's 0.0148 and holds structure on seed 2, where quick's narrow ODE
 # drifts from a teacher that passes (0.17), the same time order, better on every other figure but the first frame's
-# patch score (0.032 against 0.026); 21-25 minutes on 2 cores. The long preset before it, the ODE on the frames at 128^2
+# patch score (0.032 against 0.026); 21-27 minutes on 2 cores. The long preset before it, the ODE on the frames at 128^2
 # without a teacher (53 minutes), and one distilled at 128^2 (the regression blurred the teacher's patches: structure
 # 0.68) are in docs/quality.md ("A wider svBRDF long preset").
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="long",
-    unet=UNetConfig(channels=18, widths=(32, 64), attention=False),
+    unet=dataclasses.replace(_SVBRDF_QUICK.unet, widths=(32, 64)),
     phases=(PhaseConfig("distil", 7700, 11, lr=1e-3, decay=7700),),
 )
 

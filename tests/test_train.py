@@ -351,11 +351,11 @@ def test_long_preset_is_the_quick_recipe_with_more_work(kind):
         assert (long.size, long.crop, long.warmup) == (quick.size, quick.crop, quick.warmup) == (64, 32, "direct")
         assert long.unet.widths == tuple(2 * w for w in quick.unet.widths) and long.unet.channels == quick.unet.channels
         assert long.teacher_config().unet == long.unet and quick.teacher_config().unet == quick.unet
-        ((distil,),) = [long.phases]
+        (distil,) = long.phases
         assert (distil.loss, distil.refresh, distil.lr) == (quick.phases[0].loss, quick.phases[0].refresh, 1e-3)
         assert distil.iters == 2 * quick.phases[0].iters and distil.decay == distil.iters
         assert long.lr_min == quick.lr_min and long.iters == 2 * quick.iters
-        same = ("retime", "retime_cap", "teacher_own_times", "colour_weight", "crop", "crops")
+        same = ("retime_cap", "teacher_own_times", "colour_weight")
         assert all(getattr(long, f) == getattr(quick, f) for f in same) and long.teacher_own_times
     same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops", "retime")
     assert all(getattr(long, f) == getattr(quick, f) for f in same) and long.retime == 0.5
