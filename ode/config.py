@@ -130,6 +130,9 @@ class TrainConfig:
     # of this config on these phases (in the run's ``teacher/`` folder), then regresses the ODE onto its trajectory;
     # () for a run without one
     teacher_phases: tuple[PhaseConfig, ...] = ()
+    # the teacher's network widths (() for the ODE's ``unet.widths``): a one-pass map and the ODE it teaches need not
+    # be the same size; its other network settings are the ODE's
+    teacher_widths: tuple[int, ...] = ()
     lr: float = 5e-4
     lr_min: float = 1e-4
     plateau_patience: int = 2500
@@ -196,12 +199,21 @@ class TrainConfig:
         return dataclasses.replace(self, crop=phase.crop or self.crop, crops=phase.crops or self.crops, **weights)
 
     def teacher_config(self) -> TrainConfig:
-        """The zeroth-order run the ``distil`` phases learn from: this config, order 0, on ``teacher_phases``, without
-        the kinetic-energy penalty (it weighs the ODE's trajectory; the zeroth-order model has none), and with
-        ``teacher_own_times`` not retimed."""
+        """The zeroth-order run the ``distil`` phases learn from: this config, order 0, on ``teacher_phases`` and
+        ``teacher_widths``, without the kinetic-energy penalty (it weighs the ODE's trajectory; the zeroth-order model
+        has none), and with ``teacher_own_times`` not retimed."""
         own = dict(retime=0.0, retime_window=1, retime_cap=0.0) if self.teacher_own_times else {}
+        unet = dataclasses.replace(self.unet, widths=self.teacher_widths) if self.teacher_widths else self.unet
         return dataclasses.replace(
-            self, order=0, phases=self.teacher_phases, teacher_phases=(), kinetic=0.0, teacher_own_times=False, **own
+            self,
+            order=0,
+            unet=unet,
+            phases=self.teacher_phases,
+            teacher_phases=(),
+            teacher_widths=(),
+            kinetic=0.0,
+            teacher_own_times=False,
+            **own,
         )
 
     def locate(self, it: int) -> tuple[int, int]:
@@ -256,6 +268,8 @@ class TrainConfig:
         distils = any(p.loss == "distil" for p in self.phases)
         if distils != bool(self.teacher_phases):
             raise ConfigError("'distil' phases and 'teacher_phases' go together: the teacher is what they learn from")
+        if self.teacher_widths and not self.teacher_phases:
+            raise ConfigError("field 'teacher_widths' is set but the run has no 'teacher_phases' (no teacher)")
         if self.teacher_phases:
             if self.order != 1:
                 raise ConfigError(
@@ -266,6 +280,8 @@ class TrainConfig:
                 raise ConfigError(
                     "field 'teacher_phases' must not hold a 'distil' phase (the teacher learns the frames)"
                 )
+            if any(not w > 0 for w in self.teacher_widths):
+                raise ConfigError(f"field 'teacher_widths' must list positive widths, got {list(self.teacher_widths)}")
             self.teacher_config()._check("teacher_phases")
         positive = {
             "size": self.size,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -141,6 +142,34 @@ def test_a_distil_schedule_needs_its_teacher_and_the_ode():
         dataclasses.replace(quick, teacher_phases=bad).check()
 
 
+def test_a_teacher_of_its_own_width_trains_beside_the_ode(tmp_path):
+    """``teacher_widths``: the teacher's network has those widths and the ODE keeps its own, each saved so in its
+    config and checkpoint; the ODE's targets are that teacher's states."""
+    cfg = dataclasses.replace(_distil_config(), teacher_widths=(4, 8))
+    cfg.check()
+    assert cfg.teacher_config().unet == dataclasses.replace(cfg.unet, widths=(4, 8))
+    assert not cfg.teacher_config().teacher_widths
+    train(COPPER, tmp_path, cfg, progress=False)
+    ode, teacher = load_run(tmp_path), load_run(tmp_path / TEACHER)
+    assert ode.config.unet.widths == (8, 16) and teacher.config.unet.widths == (4, 8)
+    assert ode.config.teacher_widths == (4, 8) and ode.config.unet.channels == teacher.config.unet.channels
+    params = [sum(x.size for x in jax.tree.leaves(eqx.filter(r.model, eqx.is_array))) for r in (ode, teacher)]
+    assert params[1] < params[0] / 3  # half the widths: about a quarter of the convolutions' weights
+    log = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert log[0]["loss"] == pytest.approx(_iteration_zero_loss(ode, teacher), rel=1e-4)  # the narrow one's states
+
+
+def test_teacher_widths_need_a_teacher_and_positive_widths():
+    quick = preset("svbrdf", "quick")
+    with pytest.raises(ConfigError, match="field 'teacher_widths' is set but the run has no 'teacher_phases'"):
+        dataclasses.replace(preset("svbrdf", "direct"), teacher_widths=(8, 16)).check()
+    with pytest.raises(ConfigError, match=r"field 'teacher_widths' must list positive widths, got \[16, 0\]"):
+        dataclasses.replace(quick, teacher_widths=(16, 0)).check()
+    assert TrainConfig.from_dict({**quick.to_dict(), "teacher_widths": [8, 16]}).teacher_widths == (8, 16)
+    older = {k: v for k, v in quick.to_dict().items() if k != "teacher_widths"}  # a run saved before the field
+    assert TrainConfig.from_dict(older).teacher_config().unet.widths == quick.unet.widths
+
+
 def _distil_config():
     return tiny_svbrdf_config(
         teacher_phases=(PhaseConfig("init", 3, 1, lr=1e-2), PhaseConfig("local", 4, 3, fresh_optimizer=True, lr=2e-3)),
@@ -186,20 +215,16 @@ def test_a_distilled_run_trains_its_teacher_first_and_resumes_exactly(distilled)
 
 
 def test_distil_targets_are_the_teachers_states_for_the_cycles_noise(distilled):
-    """Iteration 0 recomputed by hand: the cycle's noise from the iteration's key, the ODE's one-pass first frame
-    from the initial field, the teacher's state at t_S for the same noise; after training the ODE is closer to
-    the teacher on noise it never saw, and renders with the teacher's flash."""
+    """Iteration 0 recomputed by hand (``_iteration_zero_loss``); after training the ODE is closer to the teacher
+    on noise it never saw, and renders with the teacher's flash."""
     root, cfg, _ = distilled
     run, teacher = load_run(root / "straight"), load_run(root / "straight" / TEACHER)
-    variant, shown = run.variant, run.variant.shown_channels(cfg)
     log = [json.loads(line) for line in (root / "straight" / "log.jsonl").read_text().splitlines()]
-    start = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
-    noise = variant.noise(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0), 3)[0], cfg.crop, 18)
-    first = start(jnp.float32(cfg.t_warmup), noise)  # warmup "direct": the network's output at t_I
-    target = teacher.model(jnp.float32(cfg.t_start), noise)[..., :shown]
-    assert log[0]["t1"] == cfg.t_start and log[0]["loss"] == pytest.approx(float(distil(first, target)), rel=1e-4)
+    assert log[0]["t1"] == cfg.t_start and log[0]["loss"] == pytest.approx(_iteration_zero_loss(run, teacher), rel=1e-4)
     assert float(run.model.extra["log_intensity"]) == float(teacher.model.extra["log_intensity"])
 
+    variant, shown = run.variant, run.variant.shown_channels(cfg)
+    start = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
     other = variant.noise(jax.random.PRNGKey(99), cfg.crop, 18)
     ts = jnp.linspace(cfg.t_start, cfg.t_end, 5)
 
@@ -211,6 +236,18 @@ def test_distil_targets_are_the_teachers_states_for_the_cycles_noise(distilled):
         return float(np.mean(np.square(np.asarray(zs[..., :shown]) - np.asarray(wanted))))
 
     assert gap(run.model) < 0.8 * gap(start)
+
+
+def _iteration_zero_loss(run, teacher) -> float:
+    """A distilled svBRDF run's first loss by hand: the cycle's noise from the iteration's key, the ODE's one-pass
+    first frame from the initial field (warmup "direct": the network's output at t_I), against the teacher's state
+    at t_S for the same noise."""
+    cfg, variant = run.config, run.variant
+    start = variant.init_model(cfg.unet, jax.random.PRNGKey(cfg.seed))
+    key = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0), 3)[0]
+    noise = variant.noise(key, cfg.crop, cfg.unet.channels)
+    target = teacher.model(jnp.float32(cfg.t_start), noise)[..., : variant.shown_channels(cfg)]
+    return float(distil(start(jnp.float32(cfg.t_warmup), noise), target))
 
 
 def test_frames_after_distillation_start_afresh_and_resume_exactly(tmp_path):
