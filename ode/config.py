@@ -592,12 +592,13 @@ _SVBRDF_DIRECT = dataclasses.replace(
 )
 
 # quick: the ODE distilled from the zeroth-order model (ode.distil). The teacher is a zeroth-order run on these settings
-# with _SVBRDF_TEACHER_PHASES (5-6 minutes), then 3,850 Alg. 1 iterations (R = 11: t_S and one time in each tenth of
-# [t_S, t_E] per noise) regress the ODE's maps and height onto the teacher's states, at 1e-3 and halving on plateaus.
+# with _SVBRDF_TEACHER_PHASES (3-4.5 minutes on 2 cores), then 3,850 Alg. 1 iterations (R = 11: t_S and one time in
+# each tenth of [t_S, t_E] per noise) regress the ODE's maps and height onto the teacher's states from 1e-3 (the cosine
+# below; 6-8 minutes).
 # Trained on the frames (the phases above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its
 # melted honey a near-mirror whose glints hold all of its blue, where the direct map finds a rough specular and a
 # diffuse that render it; the regression on the maps gives the ODE the teacher's layers (docs/quality.md).
-# 13-15 minutes in all. With the RGB quick preset's `seeded` first frame copper_patinating's Gram fell (0.0204 ->
+# With the RGB quick preset's `seeded` first frame copper_patinating's Gram fell (0.0204 ->
 # 0.0160) but the field stiffened (96 solver steps per trajectory, 19 minutes); the kinetic penalty at 0.1 kept it at
 # 21 steps and took the gain with it, at 0.02 too (docs/quality.md, "Four more levers").
 # The ODE trains on the frames retimed by half, no interval above 4x its share of the time, and its teacher on the
@@ -605,29 +606,37 @@ _SVBRDF_DIRECT = dataclasses.replace(
 # teacher did not (time order 0.84 against 0.96); with both retimed, copper_patinating's ODE drifted from its teacher
 # late in the process (structure 0.08, Gram 0.0088 -> 0.0282); with the teacher on its own times both hold
 # (docs/quality.md, "The ODE retimed, its teacher not").
+# The ODE's network is half as wide again as its teacher's (widths 24/48, 80,682 parameters, against the teacher's
+# 16/32, `teacher_widths`), its learning rate on a cosine from 1e-3 to the floor over the 3,850 iterations: at 16/32
+# copper_patinating's seed-2 ODE drifted from a teacher that passes, its Gram rising from 0.009 to 0.038 over the
+# process (structure 0.17), on a cosine too (0.19); at 24/48 it holds (0.93), and on the plateau schedule, which
+# halved its rate early, the wider ODE regressed honeycomb_melting worse than the narrow one (structure 0.80). The
+# teacher keeps its width: its minutes are the run's larger part (docs/quality.md, "A wider svBRDF quick ODE").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
+    unet=dataclasses.replace(_SVBRDF_SMALL.unet, widths=(24, 48)),
+    teacher_widths=_SVBRDF_SMALL.unet.widths,
     teacher_phases=_SVBRDF_TEACHER_PHASES,
-    phases=(PhaseConfig("distil", 3850, 11, lr=1e-3),),
+    phases=(PhaseConfig("distil", 3850, 11, lr=1e-3, decay=3850),),
     retime=0.5,
     retime_cap=4.0,
     teacher_own_times=True,
 )
 
 
-# long: the quick recipe with twice the network's width (32/64: 4x the convolutions' work), for teacher and ODE, and
-# twice the regression, on a cosine from 1e-3 to the floor (the plateau schedule halved the wide ODE's rate to the
-# floor by iteration 2,400 of 3,850), at quick's 64^2, so its figures compare with quick's directly: on
-# copper_patinating seed 0 the wide teacher scores Gram 0.0063 against quick's teacher's 0.0085; on three seeds the
-# long preset's ODE scores Gram 0.0112 against quick's 0.0148 and holds structure on seed 2, where quick's narrow ODE
-# drifts from a teacher that passes (0.17), the same time order, better on every other figure but the first frame's
-# patch score (0.032 against 0.026); 21-27 minutes on 2 cores. The long preset before it, the ODE on the frames at 128^2
-# without a teacher (53 minutes), and one distilled at 128^2 (the regression blurred the teacher's patches: structure
-# 0.68) are in docs/quality.md ("A wider svBRDF long preset").
+# long: the quick recipe with the network twice as wide as quick's teacher's (32/64: 4x the convolutions' work), for
+# teacher and ODE, and twice the regression on the cosine, at quick's 64^2, so its figures compare with quick's
+# directly: on copper_patinating seed 0 the wide teacher scores Gram 0.0063 against quick's teacher's 0.0085; on three
+# seeds the long preset's ODE scored Gram 0.0112 against the quick preset's 0.0148 when quick's ODE was 16/32 (its
+# seed 2 drifting from a teacher that passes, structure 0.17, which long held), the same time order, better on every
+# other figure but the first frame's patch score (0.032 against 0.026); 21-27 minutes on 2 cores. The long preset
+# before it, the ODE on the frames at 128^2 without a teacher (53 minutes), and one distilled at 128^2 (the regression
+# blurred the teacher's patches: structure 0.68) are in docs/quality.md ("A wider svBRDF long preset").
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="long",
     unet=dataclasses.replace(_SVBRDF_QUICK.unet, widths=(32, 64)),
+    teacher_widths=(),
     phases=(PhaseConfig("distil", 7700, 11, lr=1e-3, decay=7700),),
 )
 

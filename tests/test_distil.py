@@ -59,6 +59,8 @@ def test_the_quick_svbrdf_teacher_trains_what_the_direct_preset_does():
         ]
     quick = preset("svbrdf", "quick")
     assert [p.loss for p in quick.phases] == ["distil"] and quick.order == 1
+    # the ODE half as wide again as its teacher (the direct preset's network), the rest of its network the same
+    assert quick.unet == dataclasses.replace(direct.unet, widths=(24, 48)) and quick.teacher_widths == (16, 32)
 
 
 def test_the_quick_rgb_preset_distils_the_direct_preset_then_sharpens_on_the_frames():

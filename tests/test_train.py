@@ -329,8 +329,8 @@ def test_warmup_training_cleans_the_first_frame(tmp_path, warmup):
 
 @pytest.mark.parametrize("kind", ["rgb", "svbrdf"])
 def test_long_preset_is_the_quick_recipe_with_more_work(kind):
-    """RGB long: quick's recipe at twice the size; svBRDF long: at quick's size, twice as wide, regressed twice as
-    long on a cosine (so its figures compare with quick's at the same size)."""
+    """RGB long: quick's recipe at twice the size; svBRDF long: at quick's size, teacher and ODE twice as wide as
+    quick's teacher, regressed twice as long on a cosine (so its figures compare with quick's at the same size)."""
     from ndae.ode.config import preset
     from ndae.ode.projection import VARIANTS
 
@@ -347,10 +347,11 @@ def test_long_preset_is_the_quick_recipe_with_more_work(kind):
         assert got == [("distil", 11, 1e-3, 0.1, 0.0), ("global", 6, 1e-4, None, 0.1)]
         assert [long.at_phase(p).kinetic for p in long.phases] == [0.1, 0.0]
         assert long.iters > quick.iters and long.lr_min < quick.lr_min
-    else:  # the svBRDF long teacher and ODE are quick's, twice as wide, the regression twice as long on a cosine
+    else:  # the svBRDF long teacher and ODE: quick's teacher twice as wide, the regression twice as long on a cosine
         assert (long.size, long.crop, long.warmup) == (quick.size, quick.crop, quick.warmup) == (64, 32, "direct")
-        assert long.unet.widths == tuple(2 * w for w in quick.unet.widths) and long.unet.channels == quick.unet.channels
-        assert long.teacher_config().unet == long.unet and quick.teacher_config().unet == quick.unet
+        narrow = quick.teacher_config().unet
+        assert long.unet == dataclasses.replace(narrow, widths=tuple(2 * w for w in narrow.widths))
+        assert long.teacher_config().unet == long.unet and not long.teacher_widths
         (distil,) = long.phases
         assert (distil.loss, distil.refresh, distil.lr) == (quick.phases[0].loss, quick.phases[0].refresh, 1e-3)
         assert distil.iters == 2 * quick.phases[0].iters and distil.decay == distil.iters
