@@ -166,6 +166,7 @@ def tiny_svbrdf_config(**changes):
     cfg = dataclasses.replace(
         preset("svbrdf", "quick"),
         teacher_phases=(),
+        teacher_widths=(),
         size=16,
         crop=8,
         crops=2,
