@@ -268,8 +268,6 @@ class TrainConfig:
         distils = any(p.loss == "distil" for p in self.phases)
         if distils != bool(self.teacher_phases):
             raise ConfigError("'distil' phases and 'teacher_phases' go together: the teacher is what they learn from")
-        if self.teacher_widths and not self.teacher_phases:
-            raise ConfigError("field 'teacher_widths' is set but the run has no 'teacher_phases' (no teacher)")
         if self.teacher_phases:
             if self.order != 1:
                 raise ConfigError(
@@ -350,6 +348,8 @@ class TrainConfig:
                 f"field 'retime_cap' must be 0 (no bound), or at least 1 with 'retime' on (an interval's bound, in "
                 f"its own shares of the time), got {self.retime_cap!r} with retime {self.retime!r}"
             )
+        if self.teacher_widths and not self.teacher_phases:
+            raise ConfigError("field 'teacher_widths' is set but the run has no 'teacher_phases' (no teacher)")
         if self.teacher_own_times and not self.teacher_phases:
             raise ConfigError("field 'teacher_own_times' is on but the run has no 'teacher_phases' (no teacher)")
         if self.retime and (self.keyframes or self.until < 1):
