@@ -609,9 +609,10 @@ _SVBRDF_DIRECT = dataclasses.replace(
 # The ODE's network is half as wide again as its teacher's (widths 24/48, 80,682 parameters, against the teacher's
 # 16/32, `teacher_widths`), its learning rate on a cosine from 1e-3 to the floor over the 3,850 iterations: at 16/32
 # copper_patinating's seed-2 ODE drifted from a teacher that passes, its Gram rising from 0.009 to 0.038 over the
-# process (structure 0.17), on a cosine too (0.19); at 24/48 it holds (0.93), and on the plateau schedule, which
-# halved its rate early, the wider ODE regressed honeycomb_melting worse than the narrow one (structure 0.80). The
-# teacher keeps its width: its minutes are the run's larger part (docs/quality.md, "A wider svBRDF quick ODE").
+# process (structure 0.17), on a cosine too (0.19); at 24/48 it holds (0.93; 1.00 on the cosine), and on the plateau
+# schedule, which halved its rate early, the wider ODE regressed honeycomb_melting worse than the narrow one
+# (structure 0.80). The teacher keeps its width: at 32/64 it takes 1.5x its minutes, which the wider ODE leaves no
+# room for (docs/quality.md, "A wider svBRDF quick ODE").
 _SVBRDF_QUICK = dataclasses.replace(
     _SVBRDF_SMALL,
     unet=dataclasses.replace(_SVBRDF_SMALL.unet, widths=(24, 48)),
