@@ -178,8 +178,7 @@ def one_train(kind: str, size: int, field: str, run: str | None, features: str) 
 
             def call(loss=loss, t0=t0, t1=t1):
                 key = jax.random.PRNGKey(2)
-                t0, t1, dt0 = jnp.float32(t0), jnp.float32(t1), jnp.float32(0.0)
-                return step(variant, loss, model, opt_state, z, t0, t1, dt0, target, key)
+                return step(variant, loss, model, opt_state, z, jnp.float32(t0), jnp.float32(t1), target, key)
 
             first, med, out = _timed(call)
             key, steps = f"{loss}_{name}", int(out[4])

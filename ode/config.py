@@ -149,9 +149,6 @@ class TrainConfig:
     fallback_features: str = "random"  # "random" | "pca" (ode.features.exemplar_pca): what "auto" uses without VGG-19
     seed: int = 0
     warmup: str = "solve"  # z(t_S) from the noise: "solve" (paper), "euler", "direct", "seeded" (ode.dynamics)
-    # each Alg. 1 segment's solve starts from the step size the last one ended at (ode.solve.solve_segment), not from
-    # diffrax's initial-step search; False: the paper's (each segment searches)
-    carry_step: bool = False
     order: int = 1  # 1: the ODE dz/dt = f(t, z) (the paper's); 0: f(t, noise) is the state at t (ode.dynamics)
     keyframes: int = 0  # train on this many frames evenly spaced in time (first and last kept); 0: every frame
     until: float = 1.0  # train on the frames up to this fraction of [t_S, t_E] only (extrapolate past it)
@@ -625,7 +622,6 @@ _SVBRDF_QUICK = dataclasses.replace(
     retime=0.5,
     retime_cap=4.0,
     teacher_own_times=True,
-    carry_step=True,
 )
 
 
@@ -643,7 +639,6 @@ _SVBRDF_LONG = dataclasses.replace(
     unet=dataclasses.replace(_SVBRDF_QUICK.unet, widths=(32, 64)),
     teacher_widths=(),
     phases=(PhaseConfig("distil", 7700, 11, lr=1e-3, decay=7700),),
-    carry_step=False,  # as measured (README); quick's carried step size is not measured on it yet
 )
 
 

@@ -6,11 +6,9 @@ time straight to the state at that time, z(t) = f(t, noise), with no integration
 
 Both share one contract, so the trainer and the sampler never ask which one they hold:
 
-- ``advance(model, carry, t0, t1, dt0) -> (z1, carry1, energy, steps, ok, dt1)``: the state to supervise at t1, and
-  what the next iteration of Alg. 1 continues from (first order: z1 itself; zeroth order: the same noise, which is
-  how the refresh mechanism carries over: one noise image is supervised at R stratified times before it is
-  redrawn); ``dt0`` / ``dt1`` the solver's step size carried from segment to segment (``carry_step``; else
-  ``dt1`` is ``dt0`` and each segment searches for its own first step, the paper's);
+- ``advance(model, carry, t0, t1) -> (z1, carry1, steps, ok)``: the state to supervise at t1, and what the next
+  iteration of Alg. 1 continues from (first order: z1 itself; zeroth order: the same noise, which is how the refresh
+  mechanism carries over: one noise image is supervised at R stratified times before it is redrawn);
 - ``trajectory(model, z0, t0, ts) -> (zs, steps, ok)``: the states at every time of ``ts`` from the initial noise.
 
 ``steps`` counts solver steps (0 for zeroth order; a one-pass warm-up counts as 1); ``ok`` is False when a solve ran
@@ -27,7 +25,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .solve import solve, solve_kinetic, solve_segment
+from .solve import solve, solve_kinetic
 
 
 class FirstOrder(eqx.Module):
@@ -52,7 +50,6 @@ class FirstOrder(eqx.Module):
     t_start: float = eqx.field(static=True, default=0.0)
     shown: int = eqx.field(static=True, default=3)
     order: int = eqx.field(static=True, default=1)
-    carry_step: bool = eqx.field(static=True, default=False)  # start each segment from the last one's step size
     has_warmup: ClassVar[bool] = True
 
     def _start(self, model, z0: Float[Array, "h w c"], t0) -> Float[Array, "h w c"]:
@@ -65,42 +62,32 @@ class FirstOrder(eqx.Module):
             return out + jnp.where(jnp.arange(z0.shape[-1]) >= self.shown, z0, 0.0)
         return out
 
-    def _solve(self, model, carry, t0, t1, dt0):
+    def _solve(self, model, carry, t0, t1):
         kw = dict(rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
-        if self.carry_step:
-            z1, energy, steps, ok, dt1 = solve_segment(model, carry, t0, t1, dt0, kinetic=self.kinetic, **kw)
-        elif self.kinetic:
-            (z1, energy, steps, ok), dt1 = solve_kinetic(model, carry, t0, t1, **kw), dt0
+        if self.kinetic:
+            z1, energy, steps, ok = solve_kinetic(model, carry, t0, t1, **kw)
         else:
-            (z1, steps, ok), energy, dt1 = solve(model, carry, t0, t1, **kw), jnp.zeros(()), dt0
-        return z1, energy, steps.astype(jnp.int32), ok, jnp.asarray(dt1, jnp.float32)
+            (z1, steps, ok), energy = solve(model, carry, t0, t1, **kw), jnp.zeros(())
+        return z1, energy, steps.astype(jnp.int32), ok
 
     def advance(
-        self, model, carry: Float[Array, "h w c"], t0, t1, dt0
-    ) -> tuple[
-        Float[Array, "h w c"],
-        Float[Array, "h w c"],
-        Float[Array, ""],
-        Int[Array, ""],
-        Bool[Array, ""],
-        Float[Array, ""],
-    ]:
+        self, model, carry: Float[Array, "h w c"], t0, t1
+    ) -> tuple[Float[Array, "h w c"], Float[Array, "h w c"], Float[Array, ""], Int[Array, ""], Bool[Array, ""]]:
         """(z1, next carry, kinetic energy of the segment (0 without the penalty, and for a one-pass warm-up),
-        solver steps, ok, the next segment's first step)."""
-        dt0 = jnp.asarray(dt0, jnp.float32)
+        solver steps, ok)."""
         if self.warmup == "solve":
-            z1, energy, steps, ok, dt1 = self._solve(model, carry, t0, t1, dt0)
+            z1, energy, steps, ok = self._solve(model, carry, t0, t1)
         else:
             # Alg. 1's warm-up segment is the one from t_I (to t_S); every other starts at or after t_S
 
             def start(c):
-                return self._start(model, c, t0), jnp.zeros(()), jnp.int32(1), jnp.array(True), dt0
+                return self._start(model, c, t0), jnp.zeros(()), jnp.int32(1), jnp.array(True)
 
             def process(c):
-                return self._solve(model, c, t0, t1, dt0)
+                return self._solve(model, c, t0, t1)
 
-            z1, energy, steps, ok, dt1 = jax.lax.cond(t0 < self.t_start, start, process, carry)
-        return z1, jax.lax.stop_gradient(z1), energy, steps, ok, dt1
+            z1, energy, steps, ok = jax.lax.cond(t0 < self.t_start, start, process, carry)
+        return z1, jax.lax.stop_gradient(z1), energy, steps, ok
 
     def trajectory(
         self, model, z0: Float[Array, "h w c"], t0: float, ts: Float[Array, " n"], max_steps: int
@@ -122,9 +109,8 @@ class ZerothOrder(eqx.Module):
     order: int = eqx.field(static=True, default=0)
     has_warmup: ClassVar[bool] = False
 
-    def advance(self, model, carry: Float[Array, "h w c"], t0, t1, dt0):
-        dt0 = jnp.asarray(dt0, jnp.float32)
-        return model(t1, carry), carry, jnp.zeros(()), jnp.zeros((), jnp.int32), jnp.array(True), dt0
+    def advance(self, model, carry: Float[Array, "h w c"], t0, t1):
+        return model(t1, carry), carry, jnp.zeros(()), jnp.zeros((), jnp.int32), jnp.array(True)
 
     def trajectory(self, model, z0: Float[Array, "h w c"], t0, ts: Float[Array, " n"], max_steps: int):
         # one frame at a time: the network's activations for every frame at once would scale memory with the count
@@ -147,7 +133,6 @@ def make_dynamics(cfg) -> Dynamics:
             kinetic=cfg.kinetic > 0,
             warmup=cfg.warmup,
             t_start=cfg.t_start,
-            carry_step=cfg.carry_step,
             shown=VARIANTS[cfg.kind].shown_channels(cfg),
         )
     if cfg.order == 0:

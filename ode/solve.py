@@ -7,9 +7,6 @@ Inside jit a failed solve cannot raise; it returns ``ok = False`` and :func:`che
 :func:`solve_kinetic` also integrates the field's kinetic energy, the integral over time of the mean squared
 velocity (Finlay et al. 2020, "How to train your neural ODE"): as a training penalty it prefers straight,
 constant-speed trajectories, which an adaptive solver crosses in few steps.
-
-:func:`solve_segment` is one segment of Alg. 1, optionally started from the step size the last segment ended at
-instead of diffrax's initial-step search (two extra field evaluations, then a cautious first step, on every segment).
 """
 
 from __future__ import annotations
@@ -17,7 +14,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import diffrax
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
@@ -26,13 +22,13 @@ class StiffODEError(RuntimeError):
     """The adaptive solver ran out of its step budget: the learned vector field has become stiff."""
 
 
-def _diffeqsolve(term, y0, t0, t1, ts, rtol, atol, max_steps, dt0=None):
+def _diffeqsolve(term, y0, t0, t1, ts, rtol, atol, max_steps):
     return diffrax.diffeqsolve(
         diffrax.ODETerm(term),
         diffrax.Heun(),
         t0=jnp.asarray(t0, jnp.float32),
         t1=jnp.asarray(t1, jnp.float32),
-        dt0=dt0,
+        dt0=None,
         y0=y0,
         saveat=diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts),
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.0, icoeff=1.0, dcoeff=0.0),
@@ -61,16 +57,6 @@ def solve(
     return ys, sol.stats["num_steps"], sol.result == diffrax.RESULTS.successful
 
 
-def _with_energy(field: Callable[[Array, Array], Array]) -> Callable:
-    """The term of (z, kinetic energy): d/dt energy = mean(field(t, z)^2)."""
-
-    def term(t, y, args):
-        v = field(t, y[0])
-        return v, jnp.mean(jnp.square(v))
-
-    return term
-
-
 def solve_kinetic(
     field: Callable[[Array, Array], Array],
     z0: Float[Array, "h w c"],
@@ -82,42 +68,14 @@ def solve_kinetic(
     max_steps: int = 512,
 ) -> tuple[Float[Array, "h w c"], Float[Array, ""], Int[Array, ""], Bool[Array, ""]]:
     """As :func:`solve` to t1, plus the kinetic energy: the integral from t0 to t1 of mean(field(t, z)^2)."""
-    sol = _diffeqsolve(_with_energy(field), (z0, jnp.zeros((), z0.dtype)), t0, t1, None, rtol, atol, max_steps)
+
+    def term(t, y, args):
+        v = field(t, y[0])
+        return v, jnp.mean(jnp.square(v))
+
+    sol = _diffeqsolve(term, (z0, jnp.zeros((), z0.dtype)), t0, t1, None, rtol, atol, max_steps)
     z1, energy = sol.ys
     return z1[0], energy[0], sol.stats["num_steps"], sol.result == diffrax.RESULTS.successful
-
-
-def solve_segment(
-    field: Callable[[Array, Array], Array],
-    z0: Float[Array, "h w c"],
-    t0: Float[Array, ""],
-    t1: Float[Array, ""],
-    dt0: Float[Array, ""],
-    *,
-    kinetic: bool = False,
-    rtol: float = 1e-2,
-    atol: float = 1e-2,
-    max_steps: int = 512,
-) -> tuple[Float[Array, "h w c"], Float[Array, ""], Int[Array, ""], Bool[Array, ""], Float[Array, ""]]:
-    """One training segment from t0 to t1 whose first step is ``dt0`` (clipped to the segment; <= 0: a quarter of
-    it). Returns (z(t1), the kinetic energy (0 without ``kinetic``), steps, ok, the segment's mean accepted step:
-    the next segment's ``dt0``). The controller then starts where the field's scale left it: on trained quick
-    fields a quarter to a third fewer steps than diffrax's initial-step search, at the same tolerances."""
-    span = t1 - t0
-    first = jnp.where(dt0 > 0, jnp.minimum(dt0, span), 0.25 * span)
-    first = jnp.maximum(first, jnp.float32(1e-6))  # a segment of length 0 returns at once; dt0 must be > 0
-    if kinetic:
-        sol = _diffeqsolve(
-            _with_energy(field), (z0, jnp.zeros((), z0.dtype)), t0, t1, None, rtol, atol, max_steps, first
-        )
-        z1, energy = sol.ys[0][0], sol.ys[1][0]
-    else:
-        sol = _diffeqsolve(lambda t, y, args: field(t, y), z0, t0, t1, None, rtol, atol, max_steps, first)
-        z1, energy = sol.ys[0], jnp.zeros((), z0.dtype)
-    accepted = jnp.maximum(sol.stats["num_accepted_steps"], 1)
-    dt1 = jax.lax.stop_gradient(jnp.where(span > 0, span / accepted, dt0))
-    ok = sol.result == diffrax.RESULTS.successful
-    return z1, energy, sol.stats["num_steps"], ok, dt1
 
 
 def check_solve(ok, steps, max_steps: int, t0, t1) -> None:

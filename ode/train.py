@@ -122,9 +122,8 @@ def cosine_lr(start: float, floor: float, local: int, decay: int) -> float:
 
 
 def make_train_step(opt: optax.GradientTransformation, cfg: TrainConfig, dynamics: Dynamics) -> Callable:
-    """The jitted optimiser step of Alg. 1; ``step(variant, phase, model, opt_state, carry, t0, t1, dt0, target, key,
-    anchor)`` (``dt0``: the solver's first step, ode.dynamics; ``anchor``: None, or the teacher's state and its
-    weight for a phase anchored to it) returns (model, opt_state, loss, carry, steps, ok, the next ``dt0``)."""
+    """The jitted optimiser step of Alg. 1; ``step(variant, phase, model, opt_state, carry, t0, t1, target, key,
+    anchor)`` (``anchor``: None, or the teacher's state and its weight for a phase anchored to it)."""
     return _train_step(opt.update, float(cfg.kinetic), dynamics)
 
 
@@ -135,20 +134,20 @@ def _train_step(update: Callable, kinetic: float, dynamics: Dynamics) -> Callabl
     is its arguments (the variant's settings, the shapes), each compiled once."""
 
     @eqx.filter_jit
-    def step(variant, phase: str, model: Model, opt_state, carry, t0, t1, dt0, target, key, anchor=None):
+    def step(variant, phase: str, model: Model, opt_state, carry, t0, t1, target, key, anchor=None):
         def loss_fn(m):
-            z1, carry1, energy, steps, ok, dt1 = dynamics.advance(m, carry, t0, t1, dt0)
+            z1, carry1, energy, steps, ok = dynamics.advance(m, carry, t0, t1)
             loss = variant.loss(phase, m, z1, target, key) + kinetic * energy
             if anchor is not None:
                 state, weight = anchor
                 loss = loss + weight * variant.loss("distil", m, z1, state, key)
-            return loss, (carry1, steps, ok, dt1)
+            return loss, (carry1, steps, ok)
 
-        (loss, (carry1, steps, ok, dt1)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model)
+        (loss, (carry1, steps, ok)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(model)
         params = eqx.filter(model, eqx.is_inexact_array)
         updates, opt_state = update(grads, opt_state, params)
         model = eqx.apply_updates(model, updates)
-        return model, opt_state, loss, carry1, steps, ok, dt1
+        return model, opt_state, loss, carry1, steps, ok
 
     return step
 
@@ -255,7 +254,6 @@ class _Progress:
     z: Any  # the online state the next iteration continues from
     t0: float  # its time
     plateau: Plateau
-    dt: Any = 0.0  # the solver's first step for the next segment (``carry_step``; 0: none yet)
 
     @classmethod
     def start(cls, run: Path, like: dict, cfg: TrainConfig, resume: bool) -> tuple[int, _Progress]:
@@ -268,8 +266,7 @@ class _Progress:
         if resume:
             truncate_log(run / LOG, int(header["iter"]))
         plateau = Plateau(float(header["lr"]), float(header["plateau_best"]), int(header["plateau_iter"]))
-        dt = jnp.float32(header.get("dt", 0.0))  # a checkpoint from before ``carry_step`` has none
-        progress = cls(state["model"], state["opt_state"], state["z"], t0, plateau, dt)
+        progress = cls(state["model"], state["opt_state"], state["z"], t0, plateau)
         progress.set_lr()
         return int(header["iter"]), progress
 
@@ -279,7 +276,6 @@ class _Progress:
     def save(self, path: Path, it: int) -> None:
         p = self.plateau
         header = {"iter": it, "lr": p.lr, "plateau_best": p.best, "plateau_iter": p.best_iter, "t0": self.t0}
-        header["dt"] = float(self.dt)
         save_checkpoint(path, header, {"model": self.model, "opt_state": self.opt_state, "z": self.z})
 
 
@@ -342,8 +338,7 @@ class _Loop:
             if stop.is_set():
                 return
             step = self.steps[idx]
-            dt0 = jnp.float32(0.0)
-            jax.block_until_ready(step(variant, phase.loss, model, opt_state, z, t0, t1, dt0, target, self.key, anchor))
+            jax.block_until_ready(step(variant, phase.loss, model, opt_state, z, t0, t1, target, self.key, anchor))
             if stop.is_set():
                 return
             self.inference(variant, phase.loss, model, size)
@@ -372,8 +367,8 @@ class _Loop:
         if phase.uses_teacher:
             noise = variant.noise(self.keys(i - k)[0], size, cfg.unet.channels)
         target, anchor = self.targets(phase, noise, t1, self.frames[j])
-        model, opt_state, loss, carry, steps, ok, dt = self.steps[idx](
-            variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), p.dt, target, lkey, anchor
+        model, opt_state, loss, carry, steps, ok = self.steps[idx](
+            variant, phase.loss, p.model, p.opt_state, p.z, t0, jnp.float32(t1), target, lkey, anchor
         )
         loss = float(loss)
         check_solve(ok, steps, cfg.max_steps, p.t0, t1)
@@ -393,7 +388,7 @@ class _Loop:
             "t0": round(p.t0, 4),
             "t1": round(t1, 4),
         }
-        p.model, p.opt_state, p.z, p.t0, p.dt = model, opt_state, carry, t1, dt
+        p.model, p.opt_state, p.z, p.t0 = model, opt_state, carry, t1
         if (i + 1) % cfg.eval_every == 0 or i + 1 == cfg.iters:
             rec["eval_loss"], images, rec["eval_steps"] = self.inference(variant, phase.loss, p.model, size)
             if not phase.decay and p.plateau.update(rec["eval_loss"], i + 1, cfg.plateau_patience, cfg.lr_min):

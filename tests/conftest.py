@@ -197,7 +197,6 @@ def svbrdf_run(tmp_path_factory):
         # one-pass warm-up's (12 iterations) differ at a few pixels by more (median 0, mean relative 0.23 at t_E)
         warmup="solve",
         colour_weight=0.0,
-        carry_step=False,  # as those tolerances were set
     )
     train(COPPER, root / "run", cfg, progress=False)
     return root / "run"

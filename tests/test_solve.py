@@ -78,46 +78,6 @@ def test_kinetic_energy_closed_forms():
     np.testing.assert_allclose(z1, z0 * np.exp(-1.0), rtol=1e-3, atol=1e-4)
 
 
-def test_a_segment_started_from_the_last_step_size_is_as_accurate_in_fewer_steps():
-    """``solve_segment``: dz/dt = -z over ten unit segments, each from the step size the last one ended at, ends where
-    the closed form says (within the tolerances, as each segment's own search does) in fewer steps; the step it
-    returns is the segment's mean accepted step, and a segment of length 0 changes nothing."""
-    from ndae.ode.solve import solve_segment
-
-    z0 = jnp.asarray(np.random.default_rng(0).normal(size=(4, 4, 2)), jnp.float32)
-    field = jax.jit(lambda t, z: -z)
-    seg = jax.jit(lambda z, t0, t1, dt0: solve_segment(field, z, t0, t1, dt0))
-    searched, carried, dt, steps = z0, z0, jnp.float32(0.0), {"search": 0, "carry": 0}
-    for k in range(10):
-        t0, t1 = jnp.float32(k), jnp.float32(k + 1)
-        searched, n, ok = solve(field, searched, t0, t1)
-        steps["search"] += int(n)
-        carried, energy, n, ok, dt_next = seg(carried, t0, t1, dt)
-        assert bool(ok) and float(energy) == 0.0 and 0.0 < float(dt_next) <= 1.0
-        steps["carry"] += int(n)
-        dt = dt_next
-    exact = z0 * np.exp(-10.0)
-    np.testing.assert_allclose(carried, exact, atol=2e-3)
-    np.testing.assert_allclose(searched, exact, atol=2e-3)
-    assert steps["carry"] < steps["search"], steps
-    same, _, n, ok, dt_same = seg(carried, jnp.float32(3.0), jnp.float32(3.0), dt)
-    np.testing.assert_array_equal(same, carried)
-    assert bool(ok) and float(dt_same) == float(dt)
-    # with the kinetic energy: c^2 (t1 - t0) for a constant velocity c, whatever the first step
-    z1, e, _, ok, _ = solve_segment(
-        lambda t, z: jnp.full_like(z, 0.5),
-        z0,
-        jnp.float32(0.0),
-        jnp.float32(2.0),
-        jnp.float32(0.7),
-        kinetic=True,
-        rtol=1e-6,
-        atol=1e-6,
-    )
-    assert bool(ok) and float(e) == pytest.approx(0.5, rel=1e-4)
-    np.testing.assert_allclose(z1, z0 + 1.0, atol=1e-4)
-
-
 def test_one_pass_warmups_closed_forms_and_the_solve_after_them():
     """FirstOrder(warmup="euler" | "direct" | "seeded"): z(t_S) in one network pass from the noise at t_I (the
     straight line between them inside the warm-up), the adaptive solve from t_S on. "seeded" keeps the noise in the
@@ -142,10 +102,10 @@ def test_one_pass_warmups_closed_forms_and_the_solve_after_them():
         np.testing.assert_allclose(zs[3], after, atol=1e-6)
         # Alg. 1's warm-up segment (t0 = t_I) is the one pass; a segment from t_S on is the solver's
         advance = jax.jit(dyn.advance, static_argnums=0)
-        z1, _, energy, steps, ok, _ = advance(field, z0, jnp.float32(-1.0), jnp.float32(0.0), 0.0)
+        z1, _, energy, steps, ok = advance(field, z0, jnp.float32(-1.0), jnp.float32(0.0))
         np.testing.assert_allclose(z1, first, atol=1e-6)
         assert int(steps) == 1 and bool(ok) and float(energy) == 0.0
-        z1, _, _, steps, _, _ = advance(field, first, jnp.float32(0.0), jnp.float32(2.0), 0.0)
+        z1, _, _, steps, _ = advance(field, first, jnp.float32(0.0), jnp.float32(2.0))
         np.testing.assert_allclose(z1, after, atol=1e-6)
         # a warm-up-only trajectory ends at t_S without a solve
         zs, steps, _ = dyn.trajectory(field, z0, -1.0, jnp.array([-1.0, 0.0]), 64)

@@ -51,10 +51,10 @@ def test_zeroth_order_trajectory_is_the_network_at_each_time():
         np.testing.assert_allclose(z, net(t, noise), atol=1e-6)
     # advance keeps the noise as the carry (the refresh cycle supervises one noise at R times), no solver steps
     t1 = jnp.float32(1.5)
-    z1, carry, energy, steps, ok, dt1 = ZerothOrder().advance(net, noise, jnp.float32(-1.0), t1, 0.5)
+    z1, carry, energy, steps, ok = ZerothOrder().advance(net, noise, jnp.float32(-1.0), t1)
     np.testing.assert_array_equal(carry, noise)
     np.testing.assert_allclose(z1, net(t1, noise), atol=1e-6)
-    assert float(energy) == 0.0 and int(steps) == 0 and float(dt1) == 0.5  # no solver: the step size passes through
+    assert float(energy) == 0.0 and int(steps) == 0
 
 
 def test_zeroth_order_run_trains_samples_and_refuses_what_it_cannot_do(zeroth_run, tmp_path, capsys):
