@@ -62,10 +62,11 @@ def _typed(tp: Any, v: Any, name: str) -> Any:
     raise ConfigError(f"field '{name}' must be {kind}, got {v!r}"[:200])
 
 
-# the loss terms' weights (the svBRDF local loss's; the RGB loss has the mean colour's): config fields that a phase
-# may also set for itself
+# the loss terms' weights (the svBRDF local loss's; the RGB loss has the mean colour's, and both the distil loss's
+# gradient weight): config fields that a phase may also set for itself
 LOSS_WEIGHTS = (
     "colour_weight",
+    "gradient_weight",
     "palette_weight",
     "relief_weight",
     "highlight_weight",
@@ -95,6 +96,7 @@ class PhaseConfig:
     # this phase's mean-colour weight and (svBRDF local loss) palette, relief, highlight, tint and specular weights
     # (None: the config's), so a term can weigh in one phase only (e.g. on whole frames and not on crops)
     colour_weight: float | None = None
+    gradient_weight: float | None = None
     palette_weight: float | None = None
     relief_weight: float | None = None
     highlight_weight: float | None = None
@@ -169,6 +171,9 @@ class TrainConfig:
     brdf: str = "anisotropic"  # or "isotropic" (one roughness channel; the latent has one channel less)
     height_weight: float = 1.0  # init phase: weight of the squared penalty pulling the height map to zero
     colour_weight: float = 0.0  # weight of the mean-colour term (losses.mean_colour; svBRDF: per crop); 0: paper
+    # distil phases (and anchors): weight of the SWD of the state's and the teacher's forward differences beside the
+    # squared difference of their values (losses.distil: the teacher's contrast, which a regression smooths); 0: none
+    gradient_weight: float = 0.0
     palette_weight: float = 0.0  # local phase: weight of the SWD of the crop's colours (losses.palette); 0: paper
     relief_weight: float = 0.0  # local phase: weight of the height's mean squared slope (glints); 0: paper
     highlight_weight: float = 0.0  # local phase: weight of the render's brightness over the crop's brightest
@@ -201,7 +206,8 @@ class TrainConfig:
     def teacher_config(self) -> TrainConfig:
         """The zeroth-order run the ``distil`` phases learn from: this config, order 0, on ``teacher_phases`` and
         ``teacher_widths``, without the kinetic-energy penalty (it weighs the ODE's trajectory; the zeroth-order model
-        has none), and with ``teacher_own_times`` not retimed."""
+        has none) or a distil loss's gradient weight (it learns the frames), and with ``teacher_own_times`` not
+        retimed."""
         own = dict(retime=0.0, retime_window=1, retime_cap=0.0) if self.teacher_own_times else {}
         unet = dataclasses.replace(self.unet, widths=self.teacher_widths) if self.teacher_widths else self.unet
         return dataclasses.replace(
@@ -212,6 +218,7 @@ class TrainConfig:
             teacher_phases=(),
             teacher_widths=(),
             kinetic=0.0,
+            gradient_weight=0.0,
             teacher_own_times=False,
             **own,
         )
@@ -592,9 +599,13 @@ _SVBRDF_DIRECT = dataclasses.replace(
 )
 
 # quick: the ODE distilled from the zeroth-order model (ode.distil). The teacher is a zeroth-order run on these settings
-# with _SVBRDF_TEACHER_PHASES (3-4.5 minutes on 2 cores), then 3,850 Alg. 1 iterations (R = 11: t_S and one time in
+# with _SVBRDF_TEACHER_PHASES (3-7 minutes on 2 cores), then 2,800 Alg. 1 iterations (R = 11: t_S and one time in
 # each tenth of [t_S, t_E] per noise) regress the ODE's maps and height onto the teacher's states from 1e-3 (the cosine
-# below; 6-8 minutes).
+# below; 5-8 minutes), beside the SWD of their forward differences at 10 (`gradient_weight`, losses.distil): the
+# squared error alone averages what the ODE cannot place exactly, and copper_patinating's seed-2 ODE had half its
+# exemplar's gradient energy (the structure figure's floor) after 3,850 iterations and lost its structure after
+# 2,800 (0.50); with the term it keeps 0.67-0.80 of it and every figure after 2,800, Gram 0.0143 against 0.0159
+# (docs/quality.md, "The teacher's contrast kept through the regression").
 # Trained on the frames (the phases above) the ODE missed honeycomb_melting's structure on both seeds (0.72, 0.76): its
 # melted honey a near-mirror whose glints hold all of its blue, where the direct map finds a rough specular and a
 # diffuse that render it; the regression on the maps gives the ODE the teacher's layers (docs/quality.md).
@@ -607,7 +618,7 @@ _SVBRDF_DIRECT = dataclasses.replace(
 # late in the process (structure 0.08, Gram 0.0088 -> 0.0282); with the teacher on its own times both hold
 # (docs/quality.md, "The ODE retimed, its teacher not").
 # The ODE's network is half as wide again as its teacher's (widths 24/48, 80,682 parameters, against the teacher's
-# 16/32, `teacher_widths`), its learning rate on a cosine from 1e-3 to the floor over the 3,850 iterations: at 16/32
+# 16/32, `teacher_widths`), its learning rate on a cosine from 1e-3 to the floor over its iterations: at 16/32
 # copper_patinating's seed-2 ODE drifted from a teacher that passes, its Gram rising from 0.009 to 0.038 over the
 # process (structure 0.17), on a cosine too (0.19); at 24/48 it holds (0.93; 1.00 on the cosine), and on the plateau
 # schedule, which halved its rate early, the wider ODE regressed honeycomb_melting worse than the narrow one
@@ -618,7 +629,7 @@ _SVBRDF_QUICK = dataclasses.replace(
     unet=dataclasses.replace(_SVBRDF_SMALL.unet, widths=(24, 48)),
     teacher_widths=_SVBRDF_SMALL.unet.widths,
     teacher_phases=_SVBRDF_TEACHER_PHASES,
-    phases=(PhaseConfig("distil", 3850, 11, lr=1e-3, decay=3850),),
+    phases=(PhaseConfig("distil", 2800, 11, lr=1e-3, decay=2800, gradient_weight=10.0),),
     retime=0.5,
     retime_cap=4.0,
     teacher_own_times=True,
@@ -626,13 +637,15 @@ _SVBRDF_QUICK = dataclasses.replace(
 
 
 # long: the quick recipe with the network twice as wide as quick's teacher's (32/64: 4x the convolutions' work), for
-# teacher and ODE, and twice the regression on the cosine, at quick's 64^2, so its figures compare with quick's
-# directly: on copper_patinating seed 0 the wide teacher scores Gram 0.0063 against quick's teacher's 0.0085; on three
-# seeds the long preset's ODE scored Gram 0.0112 against the quick preset's 0.0148 when quick's ODE was 16/32 (its
-# seed 2 drifting from a teacher that passes, structure 0.17, which long held), the same time order, better on every
-# other figure but the first frame's patch score (0.032 against 0.026); 21-27 minutes on 2 cores. The long preset
-# before it, the ODE on the frames at 128^2 without a teacher (53 minutes), and one distilled at 128^2 (the regression
-# blurred the teacher's patches: structure 0.68) are in docs/quality.md ("A wider svBRDF long preset").
+# teacher and ODE, and 7,700 iterations of regression on the cosine (twice quick's before its contrast term, which the
+# long preset has not been measured with: its regression weighs the values alone), at quick's 64^2, so its figures
+# compare with quick's directly: on copper_patinating seed 0 the wide teacher scores Gram 0.0063 against quick's
+# teacher's 0.0085; on three seeds the long preset's ODE scored Gram 0.0112 against the quick preset's 0.0148 when
+# quick's ODE was 16/32 (its seed 2 drifting from a teacher that passes, structure 0.17, which long held), the same
+# time order, better on every other figure but the first frame's patch score (0.032 against 0.026); 21-27 minutes on 2
+# cores. The long preset before it, the ODE on the frames at 128^2 without a teacher (53 minutes), and one distilled
+# at 128^2 (the regression blurred the teacher's patches: structure 0.68) are in docs/quality.md ("A wider svBRDF long
+# preset").
 _SVBRDF_LONG = dataclasses.replace(
     _SVBRDF_QUICK,
     preset="long",

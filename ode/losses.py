@@ -107,10 +107,29 @@ def highlight(x: Float[Array, "h w 3"], y: Float[Array, "hh ww 3"]) -> Float[Arr
 LOSSES = {"swd": sliced_wasserstein, "gram": gram_loss, "swd_quadrants": sliced_wasserstein_quadrants}
 
 
-def distil(z: Float[Array, "h w c"], target: Float[Array, "h w k"]) -> Float[Array, ""]:
+def forward_differences(x: Float[Array, "h w k"]) -> Float[Array, "h w 2*k"]:
+    """Each pixel's circular forward differences along both axes, every channel."""
+    return jnp.concatenate([jnp.roll(x, -1, axis=1) - x, jnp.roll(x, -1, axis=0) - x], axis=-1)
+
+
+def distil(
+    z: Float[Array, "h w c"],
+    target: Float[Array, "h w k"],
+    gradient_weight: float = 0.0,
+    key: PRNGKeyArray | None = None,
+) -> Float[Array, ""]:
     """Mean squared difference of the state's first k channels (those with a meaning: the image, or the maps and the
-    height) from a teacher's state for the same noise and time (ode.distil); the free channels stay the ODE's own."""
-    return jnp.mean(jnp.square(z[..., : target.shape[-1]] - target))
+    height) from a teacher's state for the same noise and time (ode.distil); the free channels stay the ODE's own.
+    ``gradient_weight`` > 0 adds, at that weight, the SWD of the two states' forward differences (``key``: its
+    directions): the distribution of their detail wherever it lies. A regression averages what it cannot place
+    exactly, and so smooths; this term keeps the teacher's contrast without asking where."""
+    shown = z[..., : target.shape[-1]]
+    loss = jnp.mean(jnp.square(shown - target))
+    if gradient_weight:
+        loss = loss + gradient_weight * sliced_wasserstein_layer(
+            forward_differences(shown), forward_differences(target), key
+        )
+    return loss
 
 
 def range_penalty_l1(x: Array, lo: float = 0.0, hi: float = 1.0) -> Float[Array, ""]:

@@ -113,6 +113,7 @@ class RGBVariant(Variant):
     distance: str = eqx.field(static=True, default="swd")
     penalty_weight: float = eqx.field(static=True, default=100.0)
     colour_weight: float = eqx.field(static=True, default=0.0)
+    gradient_weight: float = eqx.field(static=True, default=0.0)
     noise_std: float = eqx.field(static=True, default=1.0)
     kind: str = eqx.field(static=True, default="rgb")
     phases: ClassVar[tuple[str, ...]] = ("global", "distil")
@@ -126,6 +127,7 @@ class RGBVariant(Variant):
             distance=cfg.distance,
             penalty_weight=cfg.penalty_weight,
             colour_weight=cfg.colour_weight,
+            gradient_weight=cfg.gradient_weight,
             noise_std=cfg.noise_std,
         )
 
@@ -134,7 +136,7 @@ class RGBVariant(Variant):
         """As every variant's, and no weight of an svBRDF loss term (``LOSS_WEIGHTS`` but the mean colour's) and no
         vignetting, flash intensity, supersampling or roughness floor (the flash render's)."""
         super().check_config(cfg)
-        svbrdf_terms = [n for n in LOSS_WEIGHTS if n != "colour_weight"]
+        svbrdf_terms = [n for n in LOSS_WEIGHTS if n not in ("colour_weight", "gradient_weight")]
         for name in (*svbrdf_terms, "vignetting", "roughness_min"):
             if value := getattr(cfg, name):
                 raise ConfigError(f"field '{name}' applies to --kind svbrdf only; it must be 0, got {value}")
@@ -164,7 +166,7 @@ class RGBVariant(Variant):
         self, phase: str, model: Model, z: Float[Array, "h w c"], target: Float[Array, "th tw k"], key
     ) -> Float[Array, ""]:
         if phase == "distil":
-            return distil(z, target)
+            return distil(z, target, self.gradient_weight, key)
         if phase != "global":
             raise ValueError(f"RGB variant has no '{phase}' loss")
         image = self.appearance(model, z)
@@ -218,6 +220,7 @@ class SVBRDFVariant(Variant):
     penalty_weight: float = eqx.field(static=True, default=100.0)
     height_weight: float = eqx.field(static=True, default=1.0)
     colour_weight: float = eqx.field(static=True, default=0.0)
+    gradient_weight: float = eqx.field(static=True, default=0.0)
     palette_weight: float = eqx.field(static=True, default=0.0)
     relief_weight: float = eqx.field(static=True, default=0.0)
     highlight_weight: float = eqx.field(static=True, default=0.0)
@@ -260,6 +263,7 @@ class SVBRDFVariant(Variant):
             penalty_weight=cfg.penalty_weight,
             height_weight=cfg.height_weight,
             colour_weight=cfg.colour_weight,
+            gradient_weight=cfg.gradient_weight,
             palette_weight=cfg.palette_weight,
             relief_weight=cfg.relief_weight,
             highlight_weight=cfg.highlight_weight,
@@ -395,7 +399,7 @@ class SVBRDFVariant(Variant):
         self, phase: str, model: Model, z: Float[Array, "c c ch"], target: Float[Array, "th tw k"], key
     ) -> Float[Array, ""]:
         if phase == "distil":
-            return distil(z, target)
+            return distil(z, target, self.gradient_weight, key)
         if phase == "init":
             return self._init_loss(model, z, target, key) + self._penalty(z)
         if phase == "local":

@@ -35,6 +35,31 @@ def test_the_distil_loss_compares_the_channels_with_a_meaning_only():
         assert float(v.loss("distil", model, z, target, jax.random.PRNGKey(2))) == pytest.approx(0.04, rel=1e-4)
 
 
+def test_a_gradient_weight_weighs_the_distribution_of_the_teachers_detail_wherever_it_lies():
+    """Beside the values' squared error, the SWD of the forward differences at that weight: nothing for an offset or
+    a shift (the same detail, moved), something for a smoothed state (the detail a regression averages away)."""
+    key = jax.random.PRNGKey(3)
+    z = jax.random.normal(jax.random.PRNGKey(0), (32, 32, 12))
+    target = z[..., :9]
+    assert float(distil(z, target + 0.1, 10.0, key)) == pytest.approx(0.01, rel=1e-4)
+    shifted = jnp.roll(z, 5, axis=1)
+    assert float(distil(shifted, target)) > 1.0
+    assert float(distil(shifted, target, 10.0, key)) == pytest.approx(float(distil(shifted, target)), rel=1e-5)
+    smooth = z.at[..., :9].set(0.5 * (target + jnp.roll(target, 1, axis=1)))
+    term = float(distil(smooth, target, 10.0, key)) - float(distil(smooth, target))
+    assert term > 0.5 * float(distil(smooth, target))
+    for kind, shown in (("svbrdf", 9), ("rgb", 3)):
+        cfg = dataclasses.replace(preset(kind, "quick"), gradient_weight=10.0)
+        cfg.check()
+        assert cfg.teacher_config() == preset(kind, "quick").teacher_config()  # the teacher learns the frames
+        v = make_variant(cfg, None)
+        model = v.init_model(cfg.unet, jax.random.PRNGKey(1))
+        got = v.loss("distil", model, smooth, target[..., :shown], key)
+        assert float(got) == pytest.approx(float(distil(smooth, target[..., :shown], 10.0, key)), rel=1e-5)
+    with pytest.raises(ConfigError, match="gradient_weight"):
+        dataclasses.replace(preset("rgb", "quick"), gradient_weight=-1.0).check()
+
+
 def _assert_same_settings(a, b, ignored: set[str]) -> None:
     """Every config field but the ``ignored`` ones is the same in ``a`` and ``b``."""
     for f in dataclasses.fields(a):

@@ -255,7 +255,7 @@ def test_config_checks_and_isotropic_preset():
         with_brdf(preset("rgb", "quick"), "isotropic")
     assert "colour_weight" in LOSS_WEIGHTS and "specular_weight" in LOSS_WEIGHTS
     for name in LOSS_WEIGHTS:
-        if name == "colour_weight":  # the RGB loss has the mean-colour term too
+        if name in ("colour_weight", "gradient_weight"):  # the RGB loss has these terms too
             dataclasses.replace(preset("rgb", "quick"), **{name: 1.0}).check()
             continue
         with pytest.raises(ValueError, match=f"field '{name}' applies to --kind svbrdf only"):

@@ -347,15 +347,16 @@ def test_long_preset_is_the_quick_recipe_with_more_work(kind):
         assert got == [("distil", 11, 1e-3, 0.1, 0.0), ("global", 6, 1e-4, None, 0.1)]
         assert [long.at_phase(p).kinetic for p in long.phases] == [0.1, 0.0]
         assert long.iters > quick.iters and long.lr_min < quick.lr_min
-    else:  # the svBRDF long teacher and ODE: quick's teacher twice as wide, the regression twice as long on a cosine
+    else:  # the svBRDF long teacher and ODE: quick's teacher twice as wide, 7,700 iterations of regression on a
+        # cosine (twice as many as quick's before its contrast term, which long has not been measured with)
         assert (long.size, long.crop, long.warmup) == (quick.size, quick.crop, quick.warmup) == (64, 32, "direct")
         narrow = quick.teacher_config().unet
         assert long.unet == dataclasses.replace(narrow, widths=tuple(2 * w for w in narrow.widths))
         assert long.teacher_config().unet == long.unet and not long.teacher_widths
         (distil,) = long.phases
         assert (distil.loss, distil.refresh, distil.lr) == (quick.phases[0].loss, quick.phases[0].refresh, 1e-3)
-        assert distil.iters == 2 * quick.phases[0].iters and distil.decay == distil.iters
-        assert long.lr_min == quick.lr_min and long.iters == 2 * quick.iters
+        assert distil.iters == 7700 and distil.decay == distil.iters and long.lr_min == quick.lr_min
+        assert long.at_phase(distil).gradient_weight == 0.0 and quick.at_phase(quick.phases[0]).gradient_weight == 10.0
         same = ("retime_cap", "teacher_own_times", "colour_weight")
         assert all(getattr(long, f) == getattr(quick, f) for f in same) and long.teacher_own_times
     same = ("noise_std", "features", "fallback_features", "t_warmup", "t_start", "t_end", "frames", "crops", "retime")
