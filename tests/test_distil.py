@@ -146,8 +146,8 @@ def test_the_teacher_follows_iters_and_size():
     short = quick.with_iters(quick.iters // 10)
     assert short.iters == quick.iters // 10
     assert sum(p.iters for p in short.teacher_phases) == round(sum(p.iters for p in quick.teacher_phases) / 10)
-    tiny = quick.with_iters(2)
-    assert [p.iters for p in tiny.teacher_phases] == [1, 1, 1] and tiny.iters == 2  # each teacher phase keeps one
+    tiny = quick.with_iters(1)
+    assert [p.iters for p in tiny.teacher_phases] == [1, 1, 1] and tiny.iters == 1  # each teacher phase keeps one
     small = configured("svbrdf", "quick", size=16)
     assert small.crop == 8 and [p.crop for p in small.teacher_phases] == [0, 0, 16]  # the whole frame stays whole
     small.check()
